@@ -1,0 +1,29 @@
+"""tmjax: tornado-missile trajectories in JAX (the 1978 EPRI/JPL wind-field and 6-DOF model).
+
+Float64 is enabled on import (see :mod:`tmjax._precision`; ``TMJAX_FLOAT32=1`` opts out).
+"""
+
+from ._precision import configure_precision
+
+configure_precision()
+
+from . import constants, units, wind_field  # noqa: E402
+from .api import OUTPUT_COLUMNS, simulate, trajectory  # noqa: E402
+from .cases import CaseError  # noqa: E402
+from .solve import SolverSettings  # noqa: E402
+from .wind_field import Tornado, wind_velocity  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "simulate",
+    "trajectory",
+    "SolverSettings",
+    "Tornado",
+    "wind_velocity",
+    "CaseError",
+    "OUTPUT_COLUMNS",
+    "constants",
+    "units",
+    "wind_field",
+]

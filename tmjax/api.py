@@ -1,0 +1,312 @@
+"""Public API: ``simulate`` (a table of cases -> a table of results) and ``trajectory``.
+
+Cases are grouped by the columns that change the compiled program (missile, regime, dof,
+formulation, CG construction); each group runs as ``vmap``-ped chunks of fixed size
+(padded with copies of the last case), so one compilation serves any number of cases
+and memory stays flat in N. Results are independent of the chunk size and case order
+(each case's arithmetic is the same; tested).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from .aerodynamics import aero_loads
+from .cases import GROUP_FIELDS, NUMERIC_FIELDS, normalise_cases
+from .dynamics import Environment, PointMassState, RigidBodyState, SixDof, ThreeDof
+from .missiles import make_body
+from .rigid_body import euler_from_quaternion, quaternion_from_euler, rotation_matrix
+from .solve import STATUS_NAMES, SolverSettings, Status, integrate
+from .wind_field import Tornado, wind_velocity
+
+__all__ = ["simulate", "trajectory", "OUTPUT_COLUMNS", "build_model"]
+
+#: Output columns of :func:`simulate` and their SI units.
+OUTPUT_COLUMNS = {
+    "max_speed": "m/s",
+    "max_horizontal_speed": "m/s",
+    "max_height": "m",
+    "max_range": "m",
+    "height_at_max_speed": "m",
+    "range": "m",
+    "impact_speed": "m/s",
+    "impact_horizontal_speed": "m/s",
+    "impact_vertical_speed": "m/s",
+    "impact_time": "s",
+    "x_impact": "m",
+    "y_impact": "m",
+    "steps": "-",
+    "status": "-",
+}
+_MONITORS = ("max_speed", "max_horizontal_speed", "max_height", "max_range")
+
+
+def build_model(params: dict, group: dict):
+    """The trajectory model (SixDof or ThreeDof) and its initial state for one case.
+
+    ``params`` holds the numeric case fields (SI; may be traced), ``group`` the static ones.
+    """
+    tornado = Tornado(
+        vmax=params["vmax"],
+        r1=params["r1"],
+        utc=params["utc"],
+        vtc=params["vtc"],
+        xtc0=params["xtc0"],
+        ytc0=params["ytc0"],
+        latitude=params["latitude"],
+        nu0=params["nu0"],
+        alpha=params["alpha"],
+        beta=params["beta"],
+    )
+    env = Environment(density=params["density"], gravity=params["gravity"])
+    position = jnp.stack([0.0 * params["z0"], 0.0 * params["z0"], params["z0"]])
+    velocity = jnp.stack([params["u0"], params["v0"], params["w0"]])
+    if int(group["dof"]) == 3:
+        model = ThreeDof(tornado=tornado, flight_parameter=params["flight_parameter"], environment=env)
+        return model, PointMassState(position, velocity)
+    mass = jnp.where(jnp.isnan(params["mass"]), jnp.nan, params["mass"])
+    body = make_body(
+        group["missile"],
+        mass=None if group.get("default_mass", True) else mass,
+        cg_offset=params["cg_offset"],
+        regime=group["regime"] or None,
+        cg_construction=group["cg_construction"],
+    )
+    model = SixDof(tornado=tornado, body=body, environment=env, formulation=group["formulation"])
+    q = quaternion_from_euler(params["yaw"], params["pitch"], params["roll"])
+    omega = jnp.stack([params["p0"], params["q0"], params["r0"]])
+    return model, model.initial_state(position, velocity, q, omega)
+
+
+def _monitors(model):
+    def monitors(t, y):
+        ref = model.reference_point(y)
+        v = ref.velocity
+        return jnp.stack(
+            [
+                jnp.sqrt(jnp.sum(v * v)),
+                jnp.sqrt(v[0] ** 2 + v[1] ** 2 + 1e-300),
+                ref.position[2],
+                jnp.sqrt(ref.position[0] ** 2 + ref.position[1] ** 2 + 1e-300),
+            ]
+        )
+
+    def companions(t, y):
+        return model.reference_point(y).position[2:3]
+
+    def height(y):
+        return model.reference_point(y).position[2]
+
+    return monitors, companions, height
+
+
+def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=None):
+    model, y0 = build_model(params, group)
+    monitors, companions, height = _monitors(model)
+    sol = integrate(
+        model.vector_field,
+        y0,
+        t_max=params["t_max"],
+        settings=settings,
+        height=height,
+        monitors=monitors,
+        companions=companions,
+        save_ts=save_ts,
+    )
+    return model, sol
+
+
+def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
+    model, sol = _solve_case(params, group, settings)
+    ref = model.reference_point(sol.y_final)
+    v, x = ref.velocity, ref.position
+    out = {name: sol.maxima[i] for i, name in enumerate(_MONITORS)}
+    out["height_at_max_speed"] = sol.at_max[0, 0]
+    out["range"] = jnp.sqrt(x[0] ** 2 + x[1] ** 2 + 1e-300)
+    out["impact_speed"] = jnp.sqrt(jnp.sum(v * v))
+    out["impact_horizontal_speed"] = jnp.sqrt(v[0] ** 2 + v[1] ** 2 + 1e-300)
+    out["impact_vertical_speed"] = v[2]
+    out["impact_time"] = sol.t_final
+    out["x_impact"] = x[0]
+    out["y_impact"] = x[1]
+    out["steps"] = sol.accepted
+    out["status"] = sol.status
+    return out
+
+
+@lru_cache(maxsize=64)
+def _compiled(group_items: tuple, settings: SolverSettings):
+    group = dict(group_items)
+    fn = lambda p: _case_outputs(p, group, settings)  # noqa: E731
+    return jax.jit(jax.vmap(fn))
+
+
+def _group_key(row) -> tuple:
+    return tuple((k, row[k]) for k in GROUP_FIELDS)
+
+
+def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int = 64,
+             progress=None) -> pd.DataFrame:
+    """Run every case to ground impact; return the inputs with the outputs appended.
+
+    Parameters
+    ----------
+    cases : DataFrame, dict or list of dicts
+        One row per trajectory; columns as in :mod:`tmjax.cases` (SI, angles in degrees;
+        quantity strings such as ``"225 mph"`` are accepted). Unspecified columns take
+        their documented defaults; unknown columns or out-of-range values raise
+        :class:`tmjax.cases.CaseError` before anything is compiled.
+    settings : SolverSettings, optional
+    chunk_size : int
+        Cases per vmapped call (the batch shape of the compiled program).
+    progress : callable(n_done), optional
+
+    Returns
+    -------
+    pandas.DataFrame
+        Inputs plus :data:`OUTPUT_COLUMNS` (SI). ``status`` is "ok" for a ground impact;
+        other statuses carry NaN outputs. Units are in ``df.attrs["units"]``.
+    """
+    settings = settings or SolverSettings()
+    frame = normalise_cases(cases)
+    results = {name: np.full(len(frame), np.nan) for name in OUTPUT_COLUMNS if name != "status"}
+    status = np.full(len(frame), Status.INVALID, dtype=int)
+    for key, idx in frame.groupby(list(GROUP_FIELDS), sort=False).groups.items():
+        idx = np.asarray(idx)
+        sub = frame.loc[idx]
+        # the catalogue mass is used unless the case gives one (static per group)
+        masses = sub["mass"].to_numpy(float)
+        for use_default in (True, False):
+            sel = np.isnan(masses) if use_default else ~np.isnan(masses)
+            if not sel.any():
+                continue
+            rows = idx[sel]
+            group = dict(zip(GROUP_FIELDS, key, strict=True))
+            group["dof"] = int(group["dof"])
+            group["default_mass"] = use_default
+            fn = _compiled(tuple(sorted(group.items())), settings)
+            numeric = {
+                k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS
+            }
+            for start in range(0, len(rows), chunk_size):
+                stop = min(start + chunk_size, len(rows))
+                pad = chunk_size - (stop - start)
+                batch = {
+                    k: jnp.asarray(np.concatenate([v[start:stop], np.repeat(v[stop - 1 : stop], pad)]))
+                    for k, v in numeric.items()
+                }
+                out = jax.device_get(fn(batch))
+                n = stop - start
+                target = rows[start:stop]
+                for name in results:
+                    results[name][target] = np.asarray(out[name])[:n]
+                status[target] = np.asarray(out["status"])[:n]
+                if progress is not None:
+                    progress(n)
+    df = frame.copy()
+    failed = status != Status.OK
+    for name, values in results.items():
+        if name != "steps":
+            values[failed] = np.nan
+        df[name] = values
+    df["status"] = [STATUS_NAMES[int(s)] for s in status]
+    df.attrs["units"] = {**{f: u for f, u in _input_units().items()}, **OUTPUT_COLUMNS}
+    return df
+
+
+def _input_units():
+    from .cases import FIELDS
+
+    return {f.name: f.unit for f in FIELDS}
+
+
+def trajectory(case, ts=None, *, settings: SolverSettings | None = None, n: int = 401) -> pd.DataFrame:
+    """Time history of one case (for plots like the report's Fig. 4-1).
+
+    Parameters
+    ----------
+    case : dict or one-row DataFrame (as for :func:`simulate`)
+    ts : array of times [s]; default ``n`` points from 0 to the impact time.
+
+    Returns
+    -------
+    DataFrame with columns t, x, y, z (reference point, m), u, v, w (m/s), speed,
+    yaw, pitch, roll (deg; 6-DOF), p, q, r (rad/s), wind_x/y/z, rel_x/y/z (air relative to
+    the body, inertial, m/s), alpha, phi (deg), CD, CS, CL, Croll, Cm, Cn (model axes).
+    """
+    settings = settings or SolverSettings()
+    frame = normalise_cases(case)
+    if len(frame) != 1:
+        raise ValueError("trajectory: exactly one case expected")
+    row = frame.iloc[0]
+    group = {k: row[k] for k in GROUP_FIELDS}
+    group["dof"] = int(group["dof"])
+    group["default_mass"] = bool(np.isnan(row["mass"]))
+    params = {k: jnp.asarray(float(row[k])) for k in NUMERIC_FIELDS}
+    if ts is None:
+        t_end = float(
+            simulate(frame, settings=settings, chunk_size=1)["impact_time"].fillna(row["t_max"]).iloc[0]
+        )
+        ts = np.linspace(0.0, t_end, n)
+    ts = jnp.asarray(ts, dtype=float)
+
+    @jax.jit
+    def run(p):
+        model, sol = _solve_case(p, group, settings, save_ts=ts)
+        return model, sol
+
+    model, sol = run(params)
+    states = sol.saved
+    valid = np.isfinite(np.asarray(jax.tree.leaves(states)[0])[:, 0])
+    out = {"t": np.asarray(ts)}
+
+    def per_time(t, y):
+        ref = model.reference_point(y)
+        wind = wind_velocity(ref.position, t, model.tornado)
+        rec = {"position": ref.position, "velocity": ref.velocity, "wind": wind}
+        if isinstance(model, SixDof):
+            aero, _ = model.loads(t, y)
+            rec.update(
+                euler=jnp.stack(euler_from_quaternion(y.quaternion)),
+                omega=model.angular_velocity(y),
+                alpha=aero.alpha,
+                phi=aero.phi,
+                coefficients=aero.coefficients,
+            )
+        return rec
+
+    safe_states = jax.tree.map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), states)
+    if isinstance(model, SixDof):
+        safe_states = eqx.tree_at(
+            lambda s: s.quaternion,
+            safe_states,
+            jnp.where(valid[:, None], safe_states.quaternion, jnp.array([1.0, 0, 0, 0])),
+        )
+    rec = jax.vmap(per_time)(ts, safe_states)
+    rec = jax.tree.map(lambda a: np.where(valid.reshape((-1,) + (1,) * (a.ndim - 1)), np.asarray(a), np.nan), rec)
+    for i, c in enumerate("xyz"):
+        out[c] = rec["position"][:, i]
+    for i, c in enumerate("uvw"):
+        out[c] = rec["velocity"][:, i]
+    out["speed"] = np.linalg.norm(rec["velocity"], axis=1)
+    for i, c in enumerate("xyz"):
+        out[f"wind_{c}"] = rec["wind"][:, i]
+        out[f"rel_{c}"] = rec["wind"][:, i] - rec["velocity"][:, i]
+    if "euler" in rec:
+        for i, c in enumerate(("yaw", "pitch", "roll")):
+            out[c] = rec["euler"][:, i]
+        for i, c in enumerate("pqr"):
+            out[c] = rec["omega"][:, i]
+        out["alpha"] = rec["alpha"]
+        out["phi"] = rec["phi"]
+        for i, c in enumerate(("CD", "CS", "CL", "Croll", "Cm", "Cn")):
+            out[c] = rec["coefficients"][:, i]
+    df = pd.DataFrame(out)
+    df.attrs["status"] = STATUS_NAMES[int(sol.status)]
+    return df

@@ -1,0 +1,191 @@
+"""Equations of motion: the 6-DOF rigid body and the 3-DOF point mass (report Section II-B-4, IV-C).
+
+Two 6-DOF formulations are provided (MODEL_NOTES D5):
+
+``"newton-euler"`` (default, physically consistent)
+    The CG translates, m dv_cg/dt = T F_aero + m g; the body rotates about the CG,
+    dL_cg/dt = M_aero,O - r_cg x F_aero + M_damp + L x omega with L = I_cg omega. The
+    aerodynamic loads are evaluated at the body reference point O (the tables' moment
+    centre), whose velocity is v_O = v_cg - T (omega x r_cg).
+
+``"jpl1978"`` (as the report writes eqs. II-16 .. II-19)
+    The reference point O translates as if it were the CG, m dv_O/dt = T F_aero + m g, and
+    rotates with the inertia about O plus the weight's moment about O:
+    dL_O/dt = M_aero,O + M_damp + r_cg x (T^T m g) + L x omega, L = I_O omega. The coupling
+    m r_cg x a_O is omitted, so this is exact only for r_cg = 0; it reproduces the report.
+
+The two agree exactly when the CG offset is zero (tested). In both, the relative wind is
+taken at the reference point only (MODEL_NOTES D24): omega x r enters through the rate
+damping of eq. II-9, not through the static coefficients.
+
+State: :class:`RigidBodyState` (position and velocity of the translated point — CG or O —
+in inertial axes, the body-to-inertial quaternion, and the angular momentum in body
+axes) and :class:`PointMassState`.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from .aerodynamics import aero_loads
+from .missiles import Body
+from .rigid_body import euler_rigid_body, quaternion_derivative, rotation_matrix
+from .wind_field import Tornado, wind_velocity
+
+__all__ = [
+    "Environment",
+    "RigidBodyState",
+    "PointMassState",
+    "SixDof",
+    "ThreeDof",
+    "FORMULATIONS",
+]
+
+FORMULATIONS = ("newton-euler", "jpl1978")
+
+
+class Environment(eqx.Module):
+    """Air density [kg/m^3] and gravitational acceleration g [m/s^2] (acting along -z)."""
+
+    density: float
+    gravity: float
+
+
+class RigidBodyState(eqx.Module):
+    """6-DOF state (named pytree).
+
+    position : (3,) inertial position of the translated point (CG for "newton-euler",
+        body reference point for "jpl1978") [m]
+    velocity : (3,) its inertial velocity [m/s]
+    quaternion : (4,) body-to-inertial attitude, scalar first (normalised where used)
+    angular_momentum : (3,) angular momentum about the translated point, body axes [kg m^2/s]
+    """
+
+    position: jnp.ndarray
+    velocity: jnp.ndarray
+    quaternion: jnp.ndarray
+    angular_momentum: jnp.ndarray
+
+
+class PointMassState(eqx.Module):
+    """3-DOF state: position [m] and velocity [m/s] of the point mass, inertial axes."""
+
+    position: jnp.ndarray
+    velocity: jnp.ndarray
+
+
+class Kinematics(eqx.Module):
+    """Reference-point kinematics derived from a state (for outputs and the ground event)."""
+
+    position: jnp.ndarray
+    velocity: jnp.ndarray
+
+
+class SixDof(eqx.Module):
+    """The 6-DOF trajectory model: tornado + body + environment (eqs. II-5 .. II-19)."""
+
+    tornado: Tornado
+    body: Body
+    environment: Environment
+    formulation: str = eqx.field(static=True, default="newton-euler")
+
+    def __check_init__(self):
+        if self.formulation not in FORMULATIONS:
+            raise ValueError(f"formulation: {self.formulation!r}; valid: {FORMULATIONS}")
+
+    # -- mass properties of the translated point --------------------------------------
+    def inertia(self):
+        """Inertia tensor about the translated point (CG or reference point) [kg m^2]."""
+        mp = self.body.mass_properties
+        return mp.inertia_cg if self.formulation == "newton-euler" else mp.inertia_origin
+
+    def angular_velocity(self, state: RigidBodyState):
+        """omega_b = I^-1 L_b (eq. II-10) [rad/s]."""
+        return jnp.linalg.solve(self.inertia(), state.angular_momentum)
+
+    def reference_point(self, state: RigidBodyState) -> Kinematics:
+        """Position and velocity of the body reference point O (inertial)."""
+        if self.formulation == "jpl1978":
+            return Kinematics(state.position, state.velocity)
+        T = rotation_matrix(state.quaternion)
+        r_cg = self.body.mass_properties.cg
+        omega = self.angular_velocity(state)
+        return Kinematics(
+            state.position - T @ r_cg, state.velocity - T @ jnp.cross(omega, r_cg)
+        )
+
+    def initial_state(self, position_O, velocity_O, quaternion, omega_body) -> RigidBodyState:
+        """State from the reference point's position/velocity, attitude and body rates."""
+        T = rotation_matrix(quaternion)
+        L = self.inertia() @ omega_body
+        if self.formulation == "jpl1978":
+            return RigidBodyState(position_O, velocity_O, quaternion, L)
+        r_cg = self.body.mass_properties.cg
+        return RigidBodyState(
+            position_O + T @ r_cg,
+            velocity_O + T @ jnp.cross(omega_body, r_cg),
+            quaternion,
+            L,
+        )
+
+    def loads(self, t, state: RigidBodyState):
+        """Aerodynamic loads (body axes, about O) and the wind at O: (AeroResult, wind)."""
+        T = rotation_matrix(state.quaternion)
+        omega = self.angular_velocity(state)
+        ref = self.reference_point(state)
+        wind = wind_velocity(ref.position, t, self.tornado)
+        v_rel_body = T.T @ (wind - ref.velocity)  # eq. II-5: air relative to the body
+        aero = aero_loads(
+            self.body.aero,
+            v_rel_body,
+            omega,
+            density=self.environment.density,
+            area=self.body.area,
+            length=self.body.length,
+        )
+        return aero, wind
+
+    def vector_field(self, t, state: RigidBodyState, args=None) -> RigidBodyState:
+        """d(state)/dt (eqs. II-13 .. II-19, dimensional; see the module docstring)."""
+        mp = self.body.mass_properties
+        T = rotation_matrix(state.quaternion)
+        omega = self.angular_velocity(state)
+        aero, _ = self.loads(t, state)
+        gravity = jnp.array([0.0, 0.0, -self.environment.gravity])
+        acceleration = T @ aero.force / mp.mass + gravity  # eq. II-15, II-16
+        if self.formulation == "newton-euler":
+            moment = aero.moment - jnp.cross(mp.cg, aero.force)
+        else:
+            # eq. II-19: weight moment about the reference point, r_cg x W (body axes)
+            moment = aero.moment + jnp.cross(mp.cg, T.T @ (mp.mass * gravity))
+        return RigidBodyState(
+            position=state.velocity,
+            velocity=acceleration,
+            quaternion=quaternion_derivative(state.quaternion, omega),
+            angular_momentum=euler_rigid_body(state.angular_momentum, omega, moment),
+        )
+
+
+class ThreeDof(eqx.Module):
+    """3-DOF point mass with drag only (Section IV-C).
+
+    dv/dt = (rho/2) (C_D A/m) |v_rel| v_rel + g, v_rel = v_wind - v. The flight parameter
+    C_D A/m [m^2/kg] is constant along the trajectory (the report's C_D A/W in ft^2/lb is
+    the same number per pound mass).
+    """
+
+    tornado: Tornado
+    flight_parameter: float
+    environment: Environment
+
+    def reference_point(self, state: PointMassState) -> Kinematics:
+        return Kinematics(state.position, state.velocity)
+
+    def vector_field(self, t, state: PointMassState, args=None) -> PointMassState:
+        wind = wind_velocity(state.position, t, self.tornado)
+        v_rel = wind - state.velocity
+        speed = jnp.sqrt(jnp.sum(v_rel * v_rel) + 1e-300)
+        drag = 0.5 * self.environment.density * self.flight_parameter * speed * v_rel
+        gravity = jnp.array([0.0, 0.0, -self.environment.gravity])
+        return PointMassState(position=state.velocity, velocity=drag + gravity)
