@@ -135,6 +135,12 @@ def table_info(table: str) -> TableInfo:
             f"no coefficient table {table!r} (looked for {path.name}); "
             f"available: {available_tables()}"
         )
+    return read_sidecar(path)
+
+
+def read_sidecar(path: Path) -> TableInfo:
+    """Parse one sidecar file (see SCHEMA.md)."""
+    path = Path(path)
     try:
         meta = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
@@ -201,15 +207,22 @@ def load_table(table: str) -> CoefficientTable:
         If the table is missing from the report (``status = "missing"``; the sidecar names
         the substitute), or if its file is malformed (the message names file, row, column).
     """
-    info = table_info(table)
+    return read_table_files(_data_dir() / f"{_file_id(table)}.toml")
+
+
+def read_table_files(sidecar: Path) -> CoefficientTable:
+    """Load and validate a table from its sidecar path (the CSV beside it has the same stem)."""
+    sidecar = Path(sidecar)
+    info = read_sidecar(sidecar)
     meta = info.metadata
-    stem = _file_id(table)
+    table = info.table
+    stem = sidecar.stem
     if info.status == "missing":
         raise AeroTableError(
             f"table {table} is not printed in the report (status 'missing'); "
             f"substitute: {meta.get('substitute', 'none')} — {meta.get('substitute_reason', '')}"
         )
-    path = _data_dir() / f"{stem}.csv"
+    path = sidecar.with_suffix(".csv")
     if not path.exists():
         raise AeroTableError(f"{stem}.toml has status {info.status!r} but {path.name} is missing")
     header, data = _parse_csv(path)

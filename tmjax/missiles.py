@@ -107,6 +107,28 @@ def _model_axes(table, phi) -> dict:
     return {n: np.asarray(table.column_or_zero(n))[ib] for n in ("CD", "CS", "CL", "Croll", "Cm", "Cn")}
 
 
+def _corner_to_centroid(table, transform: dict) -> dict:
+    """Map a car yaw-sweep table (moments about the lower front corner) to Table 4-7's form.
+
+    Table 4-7 is reproduced from C-25/C-26 to <= 5e-4 by C_m = C_n + l C_N + b C_A with
+    C_N = C_D sin(a) + C_S cos(a), C_A = C_D cos(a) - C_S sin(a), l = 0.5 (mid-length) and
+    an empirical b (MODEL_NOTES §2.3; data/aero/T4-7.toml), model C_L = tunnel C_S, and the
+    0/90 deg rows of C_L and C_m forced to zero. The report applied the same kind of
+    transform to the full-scale C-28 data for its CAR* runs but did not print the result;
+    ``transform`` gives l and b (catalogue data).
+    """
+    alpha = np.asarray(table.alpha_deg)
+    a = np.deg2rad(alpha)
+    cd = np.asarray(table.column("CD"))[0]
+    cs = np.asarray(table.column("CS"))[0]
+    cn = np.asarray(table.column("Cn"))[0]
+    normal = cd * np.sin(a) + cs * np.cos(a)
+    axial = cd * np.cos(a) - cs * np.sin(a)
+    cm = cn + float(transform["lever"]) * normal + float(transform["axial_offset"]) * axial
+    edge = (alpha == 0.0) | (alpha == 90.0)
+    return {"CD": cd, "CL": np.where(edge, 0.0, cs), "Cm": np.where(edge, 0.0, cm)}
+
+
 @lru_cache(maxsize=None)
 def aero_model(key: str, regime: str | None = None):
     """The aerodynamic model of missile ``key`` in Reynolds ``regime`` (cylinders)."""
@@ -129,6 +151,11 @@ def aero_model(key: str, regime: str | None = None):
             cols = {n: w * c1[n] + (1.0 - w) * c2[n] for n in c1}
             alpha = np.asarray(t1.alpha_deg)
             used.extend(blk["interpolate"])
+        elif "transform" in blk:
+            table = load_table(blk["table"])
+            alpha = np.asarray(table.alpha_deg)
+            cols = _corner_to_centroid(table, blk["transform"])
+            used.append(blk["table"])
         else:
             table = load_table(blk["table"])
             alpha = np.asarray(table.alpha_deg)

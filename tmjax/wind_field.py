@@ -204,14 +204,15 @@ def vertical_profile(z, tornado: Tornado):
     a, b, r1 = tornado.alpha, tornado.beta, tornado.r1
     k_low = g * b / a
     quarter_pi = 0.25 * jnp.pi
-    z_low = jnp.minimum(z, a)
+    below = z <= a
+    z_low = jnp.where(below, z, a)  # (where, not minimum: full derivative at the tie z = alpha)
     w_low = a / (b * g * r1) * (quarter_pi - _g_function(jnp.exp(-k_low * z_low)))
     w_at_alpha = a / (b * g * r1) * (quarter_pi - _g_function(jnp.exp(-k_low * a)))
-    z_high = jnp.maximum(z, a)
+    z_high = jnp.where(below, a, z)
     w_high = w_at_alpha + (
         _g_function(jnp.exp(-g * (a + b))) - _g_function(jnp.exp(-g * (z_high + b)))
     ) / (g * r1)
-    return jnp.where(z <= a, w_low, w_high)
+    return jnp.where(below, w_low, w_high)
 
 
 def translation_factor(z, tornado: Tornado):
