@@ -8,11 +8,26 @@ Two 6-DOF formulations are provided (MODEL_NOTES D5):
     aerodynamic loads are evaluated at the body reference point O (the tables' moment
     centre), whose velocity is v_O = v_cg - T (omega x r_cg).
 
-``"jpl1978"`` (as the report writes eqs. II-16 .. II-19)
+``"jpl1978"`` (as the report's program computes eqs. II-16 .. II-19)
     The reference point O translates as if it were the CG, m dv_O/dt = T F_aero + m g, and
-    rotates with the inertia about O plus the weight's moment about O:
-    dL_O/dt = M_aero,O + M_damp + r_cg x (T^T m g) + L x omega, L = I_O omega. The coupling
-    m r_cg x a_O is omitted, so this is exact only for r_cg = 0; it reproduces the report.
+    rotates with the inertia about O plus a weight moment: dL_O/dt = M_aero,O + M_damp
+    - r_cg x (T^T m g) + L x omega, L = I_O omega. The coupling m r_cg x a_O is omitted,
+    so this is exact only for r_cg = 0.
+
+    **The sign of the weight moment.** II-19 prints the term as "r_cc . u_3" (sign and
+    product garbled). The physical moment of the weight about O is +r_cg x W. Run with
+    that sign, the report's CG-offset rows come out mirrored (Table 4-2 runs 4-7: a +10 %
+    offset loses 10 % speed where the report loses 4 %, a -10 % offset gains 26 % where the
+    report loses 20 %) and the car's regional runs fly 16-28 % too fast horizontally with
+    ranges 50-68 % long (car CG 0.95 ft below the centroid). With the opposite sign,
+    -r_cg x W, every one of these rows falls within ~10 % in speed (pole runs 4-7: +8, +5,
+    +8, +3 %; car runs 1-3: -3, -6, -9 %; run 25: -0.1 %), with no other change. tmjax
+    concludes that the 1978 program applied the weight moment with r_cg measured from the
+    CG to the reference point (the nomenclature, line 814, says r_cg is measured "from cg of
+    missile"), i.e. -r_cg x W, and ``"jpl1978"`` reproduces that. For cylinders this is the
+    same as reading the tables' "CG %" with the opposite sign (the inertia about O does not
+    depend on the sign). ``"jpl1978-physical"`` keeps the report's structure with the
+    physical sign, for comparison (docs/validation).
 
 The two agree exactly when the CG offset is zero (tested). In both, the relative wind is
 taken at the reference point only (MODEL_NOTES D24): omega x r enters through the rate
@@ -42,7 +57,7 @@ __all__ = [
     "FORMULATIONS",
 ]
 
-FORMULATIONS = ("newton-euler", "jpl1978")
+FORMULATIONS = ("newton-euler", "jpl1978", "jpl1978-physical")
 
 
 class Environment(eqx.Module):
@@ -106,7 +121,7 @@ class SixDof(eqx.Module):
 
     def reference_point(self, state: RigidBodyState) -> Kinematics:
         """Position and velocity of the body reference point O (inertial)."""
-        if self.formulation == "jpl1978":
+        if self.formulation != "newton-euler":
             return Kinematics(state.position, state.velocity)
         T = rotation_matrix(state.quaternion)
         r_cg = self.body.mass_properties.cg
@@ -119,7 +134,7 @@ class SixDof(eqx.Module):
         """State from the reference point's position/velocity, attitude and body rates."""
         T = rotation_matrix(quaternion)
         L = self.inertia() @ omega_body
-        if self.formulation == "jpl1978":
+        if self.formulation != "newton-euler":
             return RigidBodyState(position_O, velocity_O, quaternion, L)
         r_cg = self.body.mass_properties.cg
         return RigidBodyState(
@@ -157,8 +172,10 @@ class SixDof(eqx.Module):
         if self.formulation == "newton-euler":
             moment = aero.moment - jnp.cross(mp.cg, aero.force)
         else:
-            # eq. II-19: weight moment about the reference point, r_cg x W (body axes)
-            moment = aero.moment + jnp.cross(mp.cg, T.T @ (mp.mass * gravity))
+            # eq. II-19: weight moment about the reference point (body axes); sign: see the
+            # module docstring ("jpl1978" = as the 1978 program computed it).
+            sign = 1.0 if self.formulation == "jpl1978-physical" else -1.0
+            moment = aero.moment + sign * jnp.cross(mp.cg, T.T @ (mp.mass * gravity))
         return RigidBodyState(
             position=state.velocity,
             velocity=acceleration,

@@ -239,10 +239,15 @@ def integrate(
             0, 48, bisect, (jax.lax.stop_gradient(t_lo), jax.lax.stop_gradient(t_hi))
         )
         t_root = jax.lax.stop_gradient(0.5 * (lo + hi))
-        z_root, dz_dt = jax.jvp(z_of, (t_root,), (jnp.ones_like(t_root),))
+        y_root = interp.evaluate(t_root)
+        # The time derivative comes from the vector field, not from the interpolant (whose
+        # derivative is a lower-order approximation): the value is unchanged (z_root ~ 0),
+        # the derivatives dt*/dp and dy(t*)/dp are those of the continuous solution.
+        ydot_root = vector_field(t_root, y_root, None)
+        z_root, dz_dt = jax.jvp(height, (y_root,), (ydot_root,))
         # One Newton step: exact first-order dependence of the impact time on parameters.
         t_impact = t_root - z_root / jnp.where(dz_dt == 0.0, -1.0, dz_dt)
-        y_impact = interp.evaluate(t_impact)
+        y_impact = jax.tree.map(lambda a, b: a + b * (t_impact - t_root), y_root, ydot_root)
 
         # ---- running maxima (samples up to the end of the step or the impact) ---------
         t_end = jnp.where(hit, t_impact, t1)
@@ -264,6 +269,9 @@ def integrate(
         shift = jnp.where(denom < 0.0, 0.5 * (fa - fc) / jnp.where(denom < 0.0, denom, -1.0), 0.0)
         shift = jnp.clip(shift, -1.0, 1.0)
         t_vertex = jax.lax.stop_gradient(ts_all[i] + shift * h / settings.samples)
+        # a vertex at or beyond the impact is the impact point itself, handled below with the
+        # impact time's own derivative
+        vertex_inside = t_vertex < jax.lax.stop_gradient(t_end)
         t_vertex = jnp.minimum(t_vertex, jax.lax.stop_gradient(t_end))
 
         def monitor_at(tt, j):
@@ -274,14 +282,14 @@ def integrate(
         t_sample = jax.lax.stop_gradient(ts[best])
         v_sample, c_sample = jax.vmap(monitor_at)(t_sample, kk)
         v_sample = jnp.where(valid[best], v_sample, -jnp.inf)
-        v_vertex = jnp.where(jnp.isfinite(v_vertex), v_vertex, -jnp.inf)
+        v_vertex = jnp.where(jnp.isfinite(v_vertex) & vertex_inside, v_vertex, -jnp.inf)
         use_vertex = v_vertex > v_sample
         v_step = jnp.where(use_vertex, v_vertex, v_sample)
         t_step = jnp.where(use_vertex, t_vertex, t_sample)
         c_step = jnp.where(use_vertex[:, None], c_vertex, c_sample)
         # the impact point itself
         c_end = companions(t_end, y_end)
-        end_better = mon_end > v_step
+        end_better = mon_end >= v_step
         v_step = jnp.where(end_better, mon_end, v_step)
         t_step = jnp.where(end_better, t_end, t_step)
         c_step = jnp.where(end_better[:, None], c_end[None, :], c_step)

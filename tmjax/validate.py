@@ -109,21 +109,26 @@ def report_cases(tables=TABLES, directory=None) -> list[dict]:
         for row in load_report_table(table, directory):
             case = row["case"]
             offset = abs(case.get("cg_offset", 0.0)) > 0 or case["missile"].startswith("car")
-            formulations = ["jpl1978"] + (["newton-euler"] if offset and case.get("dof", 6) == 6 else [])
+            formulations = ["jpl1978"] + (
+                ["jpl1978-physical", "newton-euler"] if offset and case.get("dof", 6) == 6 else []
+            )
             for f in formulations:
                 out.append({**row, "formulation": f, "case": {**case, "formulation": f}})
     return out
 
 
 def run_validation(tables=TABLES, *, settings: SolverSettings | None = None, directory=None,
-                   runs=None) -> pd.DataFrame:
+                   runs=None, case_hook=None) -> pd.DataFrame:
     """Run the report rows and return the long comparison table (English units, % diff).
 
     ``runs``: optional set of (table, run) pairs to restrict to (used by the CI test).
+    ``case_hook``: optional function (row dict) -> case dict, to try alternative readings.
     """
     rows = report_cases(tables, directory)
     if runs is not None:
         rows = [r for r in rows if (r["table"], r["run"]) in runs]
+    if case_hook is not None:
+        rows = [{**r, "case": case_hook(r)} for r in rows]
     results = simulate([r["case"] for r in rows], settings=settings)
     records = []
     for r, (_, res) in zip(rows, results.iterrows(), strict=True):

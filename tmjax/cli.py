@@ -1,0 +1,126 @@
+"""Command line: ``tmjax sweep | validate | plot`` (``tmjax COMMAND --help``).
+
+Exit codes: 0 success; 2 bad input (one-line reason on stderr); 1 any other failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+from pathlib import Path
+
+
+def _cmd_sweep(args) -> int:
+    from .sweep import expand_spec, load_spec, spec_hash
+
+    spec = load_spec(args.spec)
+    cases = expand_spec(spec)
+    solver = dict(spec.get("solver", {}))
+    from .solve import SolverSettings
+
+    SolverSettings(**solver)  # validate before any compute
+    out = Path(args.output or spec.get("output", {}).get("path", f"out/{Path(args.spec).stem}.parquet"))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    from .batch import run_sweep
+
+    result = run_sweep(
+        cases, out, settings_kwargs=solver, chunk_size=args.chunk_size, workers=args.workers,
+        resume=args.resume, scheduler=args.scheduler,
+        metadata={"spec": str(args.spec), "spec_sha256_16": spec_hash(args.spec)},
+        progress=not args.quiet, fmt="csv" if args.csv else "parquet",
+    )
+    counts = Counter(result["status"])
+    print(f"{len(result)} cases -> {out}; status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    if args.show:
+        cols = ["case_index", "missile", "vmax", "max_speed", "range", "max_height", "status"]
+        print(result[[c for c in cols if c in result]].to_string(index=False))
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    from .validate import TABLES, run_validation, summarise, write_validation
+
+    tables = args.tables.split(",") if args.tables else TABLES
+    comparison = run_validation(tables)
+    write_validation(Path(args.output), comparison)
+    print(summarise(comparison).to_string(index=False))
+    print(f"written: {Path(args.output) / 'report_comparison.md'} (and .csv)")
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from . import plots
+
+    if args.what == "wind":
+        for p in plots.wind_figures(args.output):
+            print(p)
+        return 0
+    if args.what == "car-sample":
+        from .api import trajectory
+        from .units import FOOT, MPH
+
+        case = dict(missile="car", z0=131.23 * FOOT, u0=0.0, w0=0.0, yaw=90.0, vmax=240 * MPH,
+                    utc=60 * MPH, r1=150 * FOOT, xtc0=-149.4 * FOOT, ytc0=0.0, formulation=args.formulation)
+        hist = trajectory(case, n=601)
+        path = plots.trajectory_figure(
+            hist, Path(args.output) / f"fig_4-1_car_run2_{args.formulation}.png",
+            title=f"Table 4-11 run 2 (Fig. 4-1): car, Region II tornado, {args.formulation}")
+        print(path)
+        return 0
+    if args.what == "sweep":
+        import pandas as pd
+
+        if not args.input or not args.x or not args.y:
+            raise ValueError("plot sweep: needs RESULTS, --x and --y")
+        df = pd.read_parquet(args.input) if args.input.endswith(".parquet") else pd.read_csv(args.input)
+        path = plots.sweep_figure(df, args.x, args.y.split(","), Path(args.output) / f"sweep_{args.x}.png")
+        print(path)
+        return 0
+    raise ValueError(f"plot: unknown figure {args.what!r}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tmjax", description="Tornado-missile trajectories (EPRI/JPL 1978 model) in JAX.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("sweep", help="run a sweep spec (TOML) to Parquet/CSV")
+    p.add_argument("spec", help="sweep spec file (see tmjax/sweep.py)")
+    p.add_argument("-o", "--output", help="output file (default out/<spec>.parquet)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--chunk-size", type=int, default=64, help="cases per vmapped chunk (default 64)")
+    p.add_argument("--resume", action="store_true", help="keep finished chunks of an interrupted run")
+    p.add_argument("--scheduler", help="dask.distributed scheduler address (e.g. tcp://host:8786)")
+    p.add_argument("--csv", action="store_true", help="write CSV (+ .meta.json) instead of Parquet")
+    p.add_argument("--show", action="store_true", help="print the result table")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("validate", help="reproduce the report's Tables 4-2..4-6, 4-11")
+    p.add_argument("-o", "--output", default="validation", help="output directory (default validation/)")
+    p.add_argument("--tables", help="comma-separated subset, e.g. 4-3,4-11")
+    p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("plot", help="figures: wind | car-sample | sweep")
+    p.add_argument("what", choices=["wind", "car-sample", "sweep"])
+    p.add_argument("input", nargs="?", help="results file (plot sweep)")
+    p.add_argument("-o", "--output", default="figures", help="output directory (default figures/)")
+    p.add_argument("--x", help="x column (plot sweep)")
+    p.add_argument("--y", help="comma-separated y columns (plot sweep)")
+    p.add_argument("--formulation", default="jpl1978", help="car-sample formulation (default jpl1978)")
+    p.set_defaults(func=_cmd_plot)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"tmjax {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,186 @@
+"""Sweep specification files (TOML): a base case plus grids, zipped lists and random samples.
+
+.. code-block:: toml
+
+    name = "quickstart"
+    [base]                      # any case field; quantities with units
+    missile = "pipe12"
+    vmax = "225 mph"
+    [grid]                      # Cartesian product
+    vmax = ["150 mph", "225 mph", "300 mph"]
+    [zip]                       # lists of equal length, varied together
+    z0 = ["10 ft", "40 ft"]
+    pitch = ["0 deg", "45 deg"]
+    [random]                    # seeded sampling
+    n = 100
+    seed = 1
+    method = "lhs"              # uniform | lhs (Latin hypercube) ; per field: normal
+    yaw = { low = "0 deg", high = "360 deg" }
+    q0 = { mean = "0 rpm", std = "10 rpm", dist = "normal" }
+    [placement]                 # storm centre from the release point (Section IV-B4)
+    azimuth = "0 deg"           # or in [grid]/[zip]/[random] as "azimuth"
+    distance = "0.0999 mi"
+
+Combination: grid x zip x random (each present part multiplies the case count).
+
+Placement (report Section IV-B4, Fig. 4-5): ``azimuth`` is the direction of the release
+point as seen from the storm centre, measured from **south**, increasing
+**counter-clockwise** (south -> east -> north -> west) for the report's east-moving storm;
+azimuth 0 = release point due south of the centre (the report's "azimuth 0 deg"), so the
+centre is at (x_tc0, y_tc0) = d (-sin az, cos az). Azimuth 90 deg puts the release point
+due east of the centre, where the swirl blows north and the pipe (yaw 90, N-S axis) sees
+the wind nearly along its axis — the report's speed minimum near 90 deg — and 180 deg due
+north, where swirl and translation oppose (the report's minimum range near 180 deg).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .cases import FIELD_BY_NAME, CaseError, normalise_cases
+from .units import to_si
+
+__all__ = ["SpecError", "load_spec", "expand_spec", "spec_hash"]
+
+_SECTIONS = {"name", "description", "base", "grid", "zip", "random", "placement", "solver", "output"}
+_PLACEMENT = ("azimuth", "distance")
+
+
+class SpecError(ValueError):
+    """A sweep spec is invalid (the message names the key)."""
+
+
+def spec_hash(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def load_spec(path) -> dict:
+    try:
+        spec = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise SpecError(f"spec file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: invalid TOML ({exc})") from None
+    unknown = set(spec) - _SECTIONS
+    if unknown:
+        raise SpecError(f"unknown key(s) {sorted(unknown)}; valid: {sorted(_SECTIONS)}")
+    return spec
+
+
+def _check_field(key, section):
+    if key not in FIELD_BY_NAME and key not in _PLACEMENT:
+        raise SpecError(f"[{section}] {key!r}: unknown case field; valid: {sorted(FIELD_BY_NAME) + list(_PLACEMENT)}")
+
+
+def _si(key, value, section):
+    if key == "azimuth":
+        return to_si(value, "angle", field=f"[{section}] azimuth")
+    if key == "distance":
+        return to_si(value, "length", field=f"[{section}] distance")
+    field = FIELD_BY_NAME[key]
+    if field.kind == "string":
+        return value
+    if key == "dof":
+        return int(value)
+    try:
+        return to_si(value, field.kind, field=f"[{section}] {key}")
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+
+
+def _random_part(rnd: dict) -> list[dict]:
+    try:
+        n = int(rnd["n"])
+    except (KeyError, ValueError, TypeError):
+        raise SpecError("[random] n: required positive integer") from None
+    if n <= 0:
+        raise SpecError("[random] n: must be positive")
+    seed = int(rnd.get("seed", 0))
+    method = rnd.get("method", "uniform")
+    if method not in ("uniform", "lhs"):
+        raise SpecError(f"[random] method: {method!r}; valid: ['uniform', 'lhs']")
+    rng = np.random.default_rng(seed)
+    fields = {k: v for k, v in rnd.items() if k not in ("n", "seed", "method")}
+    cols = {}
+    for k, v in sorted(fields.items()):
+        _check_field(k, "random")
+        if not isinstance(v, dict):
+            raise SpecError(f"[random] {k}: expected a table like {{ low = ..., high = ... }}")
+        dist = v.get("dist", "normal" if "mean" in v else "uniform")
+        if dist == "uniform":
+            if "low" not in v or "high" not in v:
+                raise SpecError(f"[random] {k}: uniform needs 'low' and 'high'")
+            lo, hi = _si(k, v["low"], "random"), _si(k, v["high"], "random")
+            if not hi > lo:
+                raise SpecError(f"[random] {k}: high must exceed low")
+            if method == "lhs":
+                u = (rng.permutation(n) + rng.uniform(size=n)) / n
+            else:
+                u = rng.uniform(size=n)
+            cols[k] = lo + (hi - lo) * u
+        elif dist == "normal":
+            if "mean" not in v or "std" not in v:
+                raise SpecError(f"[random] {k}: normal needs 'mean' and 'std'")
+            mean, std = _si(k, v["mean"], "random"), _si(k, v["std"], "random")
+            cols[k] = mean + std * rng.standard_normal(n)
+        else:
+            raise SpecError(f"[random] {k}: dist {dist!r}; valid: ['uniform', 'normal']")
+    return [{k: float(c[i]) for k, c in cols.items()} for i in range(n)]
+
+
+def expand_spec(spec: dict) -> list[dict]:
+    """The list of case dicts (SI) described by ``spec``; validated (raises SpecError)."""
+    base = dict(spec.get("base", {}))
+    for k in base:
+        _check_field(k, "base")
+    base = {k: _si(k, v, "base") for k, v in base.items()}
+    parts = []
+    grid = spec.get("grid", {})
+    if grid:
+        keys = sorted(grid)
+        for k in keys:
+            _check_field(k, "grid")
+            if not isinstance(grid[k], list) or not grid[k]:
+                raise SpecError(f"[grid] {k}: expected a non-empty list")
+        values = [[_si(k, v, "grid") for v in grid[k]] for k in keys]
+        parts.append([dict(zip(keys, combo, strict=True)) for combo in itertools.product(*values)])
+    zipped = spec.get("zip", {})
+    if zipped:
+        lengths = {k: len(v) if isinstance(v, list) else -1 for k, v in zipped.items()}
+        if len(set(lengths.values())) != 1 or -1 in lengths.values():
+            raise SpecError(f"[zip]: all entries must be lists of equal length, got {lengths}")
+        for k in zipped:
+            _check_field(k, "zip")
+        n = next(iter(lengths.values()))
+        parts.append([{k: _si(k, zipped[k][i], "zip") for k in zipped} for i in range(n)])
+    if "random" in spec:
+        parts.append(_random_part(spec["random"]))
+    placement = {k: _si(k, v, "placement") for k, v in spec.get("placement", {}).items()}
+    for k in placement:
+        if k not in _PLACEMENT:
+            raise SpecError(f"[placement] {k!r}: valid keys {list(_PLACEMENT)}")
+    cases = []
+    for combo in itertools.product(*parts) if parts else [()]:
+        case = dict(base)
+        case.update(placement)
+        for piece in combo:
+            case.update(piece)
+        if "azimuth" in case or "distance" in case:
+            az = np.deg2rad(case.pop("azimuth", 0.0))
+            if "distance" in case:
+                d = case.pop("distance")
+            else:
+                d = FIELD_BY_NAME["ytc0"].default
+            case["xtc0"] = -d * float(np.sin(az))
+            case["ytc0"] = d * float(np.cos(az))
+        cases.append(case)
+    try:
+        normalise_cases(cases)
+    except CaseError as exc:
+        raise SpecError(f"case validation: {exc}") from None
+    return cases
