@@ -83,21 +83,32 @@ def _reference_area(entry: dict, dims: dict) -> float:
     return to_si(spec, "area", field="missiles.reference_area")
 
 
-def _tunnel_to_model(table) -> dict:
+def _tunnel_to_model(table, out_of_plane: bool = False) -> dict:
     """Model-axis coefficients of a yaw-sweep table (MODEL_NOTES §1.3.5).
 
-    model C_D = C_D; model C_L (along u_w3) = tunnel C_S; model C_m (about u_w2) = tunnel
-    C_n; model side force C_S (along u_w2) = -tunnel C_L; model C_n = -tunnel C_m; model
-    C_roll = tunnel C_roll. Coefficients the table does not print are zero by symmetry.
+    In-plane: model C_D = C_D; model C_L (along u_w3) = tunnel C_S; model C_m (about u_w2)
+    = tunnel C_n. Out-of-plane (only with ``out_of_plane``): model side force C_S (along
+    u_w2) = -tunnel C_L; model C_n = -tunnel C_m; model C_roll = tunnel C_roll.
+
+    The report's program does not use the out-of-plane coefficients of yaw-sweep data:
+    "the lift coefficient in the yaw sweep data is not used in the computer program due to
+    the symmetry requirements enforced by mapping aerodynamic data from one octant of the
+    unit sphere onto the whole sphere. The neglected lift force is perpendicular to the
+    plane formed by the wind vector and the car longitudinal axis" (Section IV, line 1462).
+    tmjax follows it by default (catalogue key ``out_of_plane``). Measured on Table 4-6
+    (plank runs 1-12): in-plane only, 9 of 12 max speeds within 10 %; with the
+    out-of-plane terms (MODEL_NOTES D13 signs) 6 of 12; with their signs reversed 6 of 12.
+    Coefficients the table does not print are zero by symmetry.
     """
     col = lambda n: np.asarray(table.column_or_zero(n))[0]  # noqa: E731
+    zero = np.zeros_like(col("CD"))
     return {
         "CD": col("CD"),
         "CL": col("CS"),
         "Cm": col("Cn"),
-        "CS": -col("CL"),
-        "Cn": -col("Cm"),
-        "Croll": col("Croll"),
+        "CS": -col("CL") if out_of_plane else zero,
+        "Cn": -col("Cm") if out_of_plane else zero,
+        "Croll": col("Croll") if out_of_plane else zero,
     }
 
 
@@ -142,12 +153,13 @@ def aero_model(key: str, regime: str | None = None):
             )
         return cylinder_from_table(load_table(tables[regime]))
     dims = _dimensions(entry)
+    out_of_plane = bool(entry.get("out_of_plane", False))
     blocks, used = [], []
     for blk in entry["aero_blocks"]:
         if "interpolate" in blk:
             t1, t2 = (load_table(t) for t in blk["interpolate"])
             w = float(blk["weight_first"])
-            c1, c2 = _tunnel_to_model(t1), _tunnel_to_model(t2)
+            c1, c2 = _tunnel_to_model(t1, out_of_plane), _tunnel_to_model(t2, out_of_plane)
             cols = {n: w * c1[n] + (1.0 - w) * c2[n] for n in c1}
             alpha = np.asarray(t1.alpha_deg)
             used.extend(blk["interpolate"])
@@ -162,7 +174,7 @@ def aero_model(key: str, regime: str | None = None):
             if table_info(blk["table"]).metadata.get("coefficient_axes", "").startswith("model"):
                 cols = _model_axes(table, float(blk["phi"]))
             else:
-                cols = _tunnel_to_model(table)
+                cols = _tunnel_to_model(table, out_of_plane)
             used.append(blk["table"])
         blocks.append((float(blk["phi"]), alpha, cols))
     return octant_from_tables(

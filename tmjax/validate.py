@@ -10,12 +10,13 @@ default solver tolerances) and writes a comparison table.
 Readings of ambiguous inputs (stated per row in the ``reading`` column):
 
 * ``printed``: the inputs as printed (after the logged OCR corrections).
-* ``alternative``: the row's ``alternative_inputs`` (storm-centre placement). For the rows
-  that combine Simiu & Cordes initial conditions with the JPL tornado (printed
-  x_tc0 = 0.0999 mi or 0, y_tc0 = 0), the *primary* reading is the car table's explicit
-  convention, missile just inside r1 due east of the centre, in the storm's path
-  (x_tc0 = -0.0999 mi, y_tc0 = 0; MODEL_NOTES D9, §7). For the regional S&C rows the
-  printed placement stays primary and the alternative is reported beside it.
+* ``alternative``: the row's ``alternative_inputs`` (storm-centre placement), given for
+  every row with Simiu & Cordes initial conditions. For all of them the *primary* reading
+  is the convention the car table (4-11) prints explicitly for its S&C rows: the missile
+  just inside r1 due east of the centre, "directly in the path of the storm" (line 1626):
+  x_tc0 = -r1, y_tc0 = 0 (MODEL_NOTES D9, §7). The cylinder and plank tables print
+  +0.0284 mi (regional) and (0.0999, 0) or (0, 0) (JPL tornado) for the same initial
+  conditions; both readings are in the comparison table. One rule for all S&C rows.
 
 Formulations: every row is run with ``jpl1978`` (the report's equations); rows whose CG is
 offset from the reference point (CG-offset rows and every car row) are also run with
@@ -50,7 +51,6 @@ COMPARED = {
     "impact_horizontal_speed": "ft/s",
     "impact_time": "s",
 }
-_JPL_ALTERNATIVE = "-0.0999 mi"
 
 
 def _to_si_field(name, value):
@@ -92,7 +92,7 @@ def load_report_table(table: str, directory: Path | None = None) -> list[dict]:
         alt = run.get("alternative_inputs")
         if alt:
             readings.append(("alternative", alt))
-        primary = "alternative" if alt and alt.get("xtc0") == _JPL_ALTERNATIVE else "printed"
+        primary = "alternative" if alt else "printed"
         for reading, override in readings:
             case = dict(_to_si_field(k, v) for k, v in {**inputs, **override}.items())
             rows.append(
@@ -118,15 +118,20 @@ def report_cases(tables=TABLES, directory=None) -> list[dict]:
 
 
 def run_validation(tables=TABLES, *, settings: SolverSettings | None = None, directory=None,
-                   runs=None, case_hook=None) -> pd.DataFrame:
+                   runs=None, case_hook=None, formulations=None, primary_only=False) -> pd.DataFrame:
     """Run the report rows and return the long comparison table (English units, % diff).
 
     ``runs``: optional set of (table, run) pairs to restrict to (used by the CI test).
     ``case_hook``: optional function (row dict) -> case dict, to try alternative readings.
+    ``formulations`` / ``primary_only``: restrict the rows run.
     """
     rows = report_cases(tables, directory)
     if runs is not None:
         rows = [r for r in rows if (r["table"], r["run"]) in runs]
+    if formulations is not None:
+        rows = [r for r in rows if r["formulation"] in formulations]
+    if primary_only:
+        rows = [r for r in rows if r["primary"]]
     if case_hook is not None:
         rows = [{**r, "case": case_hook(r)} for r in rows]
     results = simulate([r["case"] for r in rows], settings=settings)
@@ -203,3 +208,17 @@ def write_validation(out_dir: Path, comparison: pd.DataFrame) -> None:
             cells.append("" if pd.isna(r) else f"{r:g} / {t:.1f} / {d:+.1f}")
         lines.append("| " + " | ".join(str(i) for i in idx) + " | " + " | ".join(cells) + " |")
     (out_dir / "report_comparison.md").write_text("\n".join(lines) + "\n")
+
+
+def write_tolerances(comparison: pd.DataFrame, path: Path, margin_pct: float = 1.0) -> pd.DataFrame:
+    """Lock the agreement reached: per row tolerance = ceil(|diff|) + ``margin_pct`` (percent).
+
+    Written to ``validation/tolerances.csv`` and read by ``tests/test_report_tables.py``.
+    Only the primary reading with the report's formulation (``jpl1978``) is locked.
+    """
+    prim = comparison[comparison["primary"] & (comparison["formulation"] == "jpl1978")]
+    tol = prim[["table", "run", "quantity", "diff_pct"]].copy()
+    tol["tolerance_pct"] = np.ceil(tol["diff_pct"].abs()) + margin_pct
+    tol = tol.drop(columns="diff_pct")
+    tol.to_csv(path, index=False)
+    return tol

@@ -1,0 +1,35 @@
+"""The car sample run (Table 4-11 run 2, Fig. 4-1; report lines 1626-1655; tier: report)."""
+
+import numpy as np
+import pytest
+
+import tmjax
+from tmjax.units import FOOT, MPH
+
+CASE = dict(missile="car", z0=131.23 * FOOT, u0=0.0, w0=0.0, yaw=90.0, vmax=240 * MPH, utc=60 * MPH,
+            r1=150 * FOOT, xtc0=-149.4 * FOOT, ytc0=0.0, formulation="jpl1978")
+
+
+@pytest.fixture(scope="module")
+def history():
+    return tmjax.trajectory(CASE, n=1201)
+
+
+def test_flight_time_and_climb(history):
+    """report: flight 5.16 s (table 5.2); the car climbs "a few feet" in the first second."""
+    t_end = history["t"].iloc[-1]
+    assert t_end == pytest.approx(5.16, rel=0.10)
+    first = history[history["t"] <= 1.0]
+    rise = (first["z"].max() - CASE["z0"]) / FOOT
+    assert 1.0 < rise < 15.0  # Table 4-11: z_max 137.7 ft, a 6.5 ft rise
+
+
+def test_drag_coefficient_oscillates(history):
+    """report: C_D (frontal area) oscillates between ~0.5 and ~5.0 with a 1-2 s period."""
+    cd = history["CD"].dropna().to_numpy()
+    t = history["t"].to_numpy()[: len(cd)]
+    assert cd.min() < 1.0 and cd.max() > 4.0
+    mean = np.trapezoid(cd, t) / (t[-1] - t[0])
+    crossings = np.count_nonzero(np.diff(np.sign(cd - mean)) != 0)
+    assert crossings >= 4  # at least two full oscillations
+    assert 1.5 < mean < 4.0  # report: average 2.5 (text) / 2.808 (figure)

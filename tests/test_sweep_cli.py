@@ -1,0 +1,111 @@
+"""Sweep specs, CLI exit codes, batch resume (tier: self)."""
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from tmjax.cli import main
+from tmjax.sweep import SpecError, expand_spec, load_spec
+from tmjax.units import FOOT, MILE, MPH
+
+
+def _spec(tmp_path, text):
+    p = tmp_path / "spec.toml"
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_grid_zip_random_and_units(tmp_path):
+    spec = load_spec(_spec(tmp_path, """
+        [base]
+        missile = "pipe12"
+        z0 = "10 ft"
+        [grid]
+        vmax = ["150 mph", "225 mph"]
+        [zip]
+        u0 = ["0 mph", "40 mph"]
+        w0 = ["0 mph", "40 mph"]
+        [random]
+        n = 3
+        seed = 4
+        method = "lhs"
+        yaw = { low = "0 deg", high = "360 deg" }
+        q0 = { mean = "0 rpm", std = "10 rpm", dist = "normal" }
+    """))
+    cases = expand_spec(spec)
+    assert len(cases) == 2 * 2 * 3
+    assert {c["vmax"] for c in cases} == {150 * MPH, 225 * MPH}
+    assert cases[0]["z0"] == pytest.approx(10 * FOOT)
+    assert expand_spec(spec) == cases  # seeded
+    yaws = sorted({round(c["yaw"], 9) for c in cases})
+    assert len(yaws) == 3 and all(0 <= y <= 360 for y in yaws)
+    # Latin hypercube: one sample per third of the range
+    assert sorted(int(y // 120) for y in yaws) == [0, 1, 2]
+
+
+def test_azimuth_placement():
+    """Section IV-B4: azimuth 0 = release point due south of the centre; counter-clockwise."""
+    cases = expand_spec({"base": {"missile": "pipe12"}, "grid": {"azimuth": ["0 deg", "90 deg", "180 deg"]},
+                         "placement": {"distance": "0.0999 mi"}})
+    d = 0.0999 * MILE
+    assert cases[0]["xtc0"] == pytest.approx(0.0, abs=1e-9) and cases[0]["ytc0"] == pytest.approx(d)
+    assert cases[1]["xtc0"] == pytest.approx(-d) and cases[1]["ytc0"] == pytest.approx(0.0, abs=1e-9)
+    assert cases[2]["ytc0"] == pytest.approx(-d)
+
+
+@pytest.mark.parametrize("body, match", [
+    ('[base]\nvmaxx = "1 mph"', "vmaxx"),
+    ('[base]\nvmax = "1 ft"', "vmax"),
+    ('[grid]\nvmax = "225 mph"', r"\[grid\] vmax"),
+    ('[zip]\nu0 = ["1 mph"]\nw0 = ["1 mph", "2 mph"]', r"\[zip\]"),
+    ('[random]\nn = 2\nyaw = { low = "10 deg", high = "0 deg" }', r"\[random\] yaw"),
+    ('[bogus]\nx = 1', "bogus"),
+    ('[base]\nvmax = "900 mph"', "vmax"),
+])
+def test_spec_errors_name_the_key(tmp_path, body, match):
+    with pytest.raises((SpecError, ValueError), match=match):
+        expand_spec(load_spec(_spec(tmp_path, body)))
+
+
+def test_cli_exit_codes(tmp_path, capsys):
+    bad = _spec(tmp_path, '[base]\nvmax = "-3 mph"')
+    assert main(["sweep", str(bad), "-q"]) == 2
+    assert "vmax" in capsys.readouterr().err
+    assert main(["sweep", str(tmp_path / "missing.toml"), "-q"]) == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+
+
+def test_sweep_resume_after_kill(tmp_path):
+    """self: a sweep killed mid-run resumes with no lost or duplicated rows, same values."""
+    spec = _spec(tmp_path, """
+        [base]
+        missile = "rod"
+        regime = "subcritical"
+        [grid]
+        z0 = ["5 ft", "10 ft", "15 ft", "20 ft", "25 ft", "30 ft"]
+    """)
+    out = tmp_path / "out.parquet"
+    cmd = [sys.executable, "-m", "tmjax.cli", "sweep", str(spec), "-o", str(out), "--chunk-size", "2", "-q"]
+    proc = subprocess.Popen(cmd)
+    parts = tmp_path / "out.parquet.parts"
+    import time
+
+    deadline = time.time() + 300
+    while time.time() < deadline and not (parts.exists() and any(parts.glob("part-*.parquet"))):
+        time.sleep(0.2)
+    proc.kill()  # SIGKILL
+    proc.wait()
+    done_before = len(list(parts.glob("part-*.parquet")))
+    assert done_before >= 1
+    subprocess.run(cmd + ["--resume"], check=True)
+    resumed = pd.read_parquet(out)
+    subprocess.run(cmd, check=True)  # clean run from scratch
+    clean = pd.read_parquet(out)
+    assert list(resumed["case_index"]) == list(range(6))
+    assert np.array_equal(resumed["max_speed"].to_numpy(), clean["max_speed"].to_numpy())
