@@ -212,7 +212,7 @@ def test_quantity_strings_accepted():
     assert a["range"].iloc[0] == pytest.approx(b["range"].iloc[0], rel=1e-5)  # last-bit unit rounding
 
 
-def _grad_vs_fd(case, group, names, settings):
+def _grad_vs_fd(case, group, names, settings, mode="reverse"):
     from tmjax.api import _case_outputs
     from tmjax.cases import NUMERIC_FIELDS, normalise_cases
 
@@ -222,8 +222,13 @@ def _grad_vs_fd(case, group, names, settings):
                 cg_construction="added-mass", default_mass=True)
     group = {**base, **group}
     f = jax.jit(lambda v: _case_outputs({**params, "vmax": v}, group, settings))
-    jac = jax.jit(jax.jacrev(lambda v: {k: _case_outputs({**params, "vmax": v}, group, settings)[k]
-                                        for k in names}))(params["vmax"])
+    def outputs(v):
+        return {k: _case_outputs({**params, "vmax": v}, group, settings)[k] for k in names}
+
+    if mode == "reverse":
+        jac = jax.jit(jax.jacrev(outputs))(params["vmax"])
+    else:
+        jac = jax.jit(lambda v: jax.jvp(outputs, (v,), (jnp.ones_like(v),))[1])(params["vmax"])
     h = 1e-3
     a, b = f(params["vmax"] + h), f(params["vmax"] - h)
     return {k: (float(jac[k]), float((a[k] - b[k]) / (2 * h))) for k in names}
@@ -245,7 +250,9 @@ def test_gradient_through_solve_matches_finite_difference():
     for k in ("range", "impact_time", "max_height"):
         assert three[k][0] == pytest.approx(three[k][1], rel=1e-6), k
     assert three["impact_speed"][0] == pytest.approx(three["impact_speed"][1], rel=1e-3)
+    # forward mode for the 6-DOF case (cheaper to compile; reverse mode is the 3-DOF check)
     six = _grad_vs_fd(dict(missile="pipe12", ytc0=80.0), dict(dof=6),
-                      ("max_speed", "range", "impact_time"), settings)
+                      ("max_speed", "range", "impact_time"),
+                      SolverSettings(rtol=1e-10, atol=1e-10, loop="lax"), mode="forward")
     for k, (ad, fd) in six.items():
         assert ad == pytest.approx(fd, rel=1e-2), k

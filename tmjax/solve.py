@@ -74,6 +74,8 @@ class SolverSettings(eqx.Module):
     dtmin : smallest step [s] before the case is flagged ``"step_size"``
     max_steps : step budget (accepted + rejected) per trajectory
     samples : interpolant samples per step for maxima and the ground event
+    loop : "checkpointed" (supports reverse-mode ``jax.grad`` with bounded memory) or "lax"
+        (a plain ``lax.while_loop``: forward mode ``jax.jvp`` only)
     """
 
     solver: str = eqx.field(static=True, default="tsit5")
@@ -83,8 +85,11 @@ class SolverSettings(eqx.Module):
     dtmin: float = eqx.field(static=True, default=1e-9)
     max_steps: int = eqx.field(static=True, default=16384)
     samples: int = eqx.field(static=True, default=8)
+    loop: str = eqx.field(static=True, default="checkpointed")
 
     def __check_init__(self):
+        if self.loop not in ("checkpointed", "lax"):
+            raise ValueError(f"loop: {self.loop!r}; valid: ['checkpointed', 'lax']")
         if self.solver not in _SOLVERS:
             raise ValueError(f"solver: {self.solver!r}; valid: {sorted(_SOLVERS)}")
         if not (0 < self.rtol < 1 and 0 < self.atol):
@@ -149,7 +154,9 @@ def integrate(
     companions : callable (t, y) -> (j,) quantities recorded at each maximum
     save_ts : optional (n,) times at which to record the state (for time histories)
     """
-    solver = _SOLVERS[settings.solver]()
+    # Runge-Kutta stages: diffrax's default (checkpointed) loop supports reverse mode only;
+    # the plain lax loop supports forward mode (jax.jvp) only.
+    solver = _SOLVERS[settings.solver](scan_kind="lax" if settings.loop == "lax" else None)
     term = diffrax.ODETerm(vector_field)
     controller = diffrax.PIDController(
         rtol=settings.rtol, atol=settings.atol, dtmax=settings.dtmax, pcoeff=0.0, icoeff=1.0
@@ -345,9 +352,10 @@ def integrate(
             saved=saved,
         )
 
-    final = eqxi.while_loop(
-        cond, body, carry0, max_steps=settings.max_steps, kind="checkpointed"
-    )
+    if settings.loop == "lax":
+        final = jax.lax.while_loop(cond, body, carry0)
+    else:
+        final = eqxi.while_loop(cond, body, carry0, max_steps=settings.max_steps, kind="checkpointed")
     status = jnp.where(final["status"] < 0, Status.MAX_STEPS, final["status"])
     return Solution(
         maxima=final["maxima"],
