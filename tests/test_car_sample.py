@@ -33,3 +33,25 @@ def test_drag_coefficient_oscillates(history):
     crossings = np.count_nonzero(np.diff(np.sign(cd - mean)) != 0)
     assert crossings >= 4  # at least two full oscillations
     assert 1.5 < mean < 4.0  # report: average 2.5 (text) / 2.808 (figure)
+
+
+def test_equivalent_3dof_flight_parameter(history):
+    """report (Section IV-C, Table 4-10/4-11 run 5): the 6-DOF average C_D of run 2 is ~2.5
+    on the frontal area, i.e. C_D A/W = 0.0119 ft^2/lb; the 3-DOF rerun with it reproduces
+    run 5 (79.9 ft/s, 51 ft) and is ~20 % slower than the 6-DOF run."""
+    from tmjax.units import FT2_PER_LB
+    from tmjax.missiles import make_body
+
+    cd = history["CD"].dropna().to_numpy()
+    t = history["t"].to_numpy()[: len(cd)]
+    average = np.trapezoid(cd, t) / (t[-1] - t[0])
+    assert average == pytest.approx(2.5, abs=0.15)
+    body = make_body("car")
+    fp = average * float(body.area) / float(body.mass_properties.mass)
+    assert fp / FT2_PER_LB == pytest.approx(0.0119, rel=0.05)
+    three = {k: v for k, v in CASE.items() if k not in ("yaw", "formulation")}
+    df = tmjax.simulate([CASE, {**three, "dof": 3, "flight_parameter": fp}])
+    six_speed, three_speed = df["impact_speed"] / FOOT
+    assert three_speed == pytest.approx(79.9, rel=0.03)
+    assert df["range"].iloc[1] / FOOT == pytest.approx(51.0, rel=0.05)
+    assert 0.10 < 1 - three_speed / six_speed < 0.30  # report: 22 %
