@@ -8,7 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tmjax.aero_tables import AeroTableError, available_tables, load_table, read_table_files, table_info
+from tmjax.aero_tables import (
+    AeroTableError,
+    available_tables,
+    load_table,
+    read_table_files,
+    table_info,
+)
 from tmjax.aerodynamics import CylinderAero, aero_loads
 from tmjax.missiles import aero_model, catalogue
 

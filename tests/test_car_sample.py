@@ -39,8 +39,8 @@ def test_equivalent_3dof_flight_parameter(history):
     """report (Section IV-C, Table 4-10/4-11 run 5): the 6-DOF average C_D of run 2 is ~2.5
     on the frontal area, i.e. C_D A/W = 0.0119 ft^2/lb; the 3-DOF rerun with it reproduces
     run 5 (79.9 ft/s, 51 ft) and is ~20 % slower than the 6-DOF run."""
-    from tmjax.units import FT2_PER_LB
     from tmjax.missiles import make_body
+    from tmjax.units import FT2_PER_LB
 
     cd = history["CD"].dropna().to_numpy()
     t = history["t"].to_numpy()[: len(cd)]

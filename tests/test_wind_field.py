@@ -234,7 +234,7 @@ def test_gradients_match_finite_differences():
             fd = (np.asarray(wind_velocity(p + e, 0.5, T)) - np.asarray(wind_velocity(p - e, 0.5, T))) / (2 * h)
             assert np.allclose(jac[:, k], fd, rtol=1e-6, atol=1e-7)
 
-        def f(vmax, lat):
+        def f(vmax, lat, p=p):
             return wind_velocity(p, 0.5, Tornado(vmax=vmax, latitude=lat))[0]
 
         gv, gl = jax.grad(f, argnums=(0, 1))(T.vmax, T.latitude)

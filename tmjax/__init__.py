@@ -3,9 +3,11 @@
 Float64 is enabled on import (see :mod:`tmjax._precision`; ``TMJAX_FLOAT32=1`` opts out).
 """
 
+from ._compile_cache import configure_compilation_cache
 from ._precision import configure_precision
 
 configure_precision()
+configure_compilation_cache()
 
 from . import constants, units, wind_field  # noqa: E402
 from .api import OUTPUT_COLUMNS, simulate, trajectory  # noqa: E402

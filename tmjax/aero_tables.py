@@ -27,7 +27,7 @@ from __future__ import annotations
 import csv
 import math
 import tomllib
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -85,9 +85,9 @@ class CoefficientTable(eqx.Module):
 
     table: str = eqx.field(static=True)
     columns: tuple = eqx.field(static=True)
-    alpha_deg: jnp.ndarray
-    phi_deg: jnp.ndarray
-    values: jnp.ndarray
+    alpha_deg: np.ndarray
+    phi_deg: np.ndarray
+    values: np.ndarray
     info: TableInfo = eqx.field(static=True)
 
     def column(self, name: str):
@@ -126,7 +126,7 @@ def available_tables() -> list[str]:
     return sorted(p.stem for p in _data_dir().glob("*.toml"))
 
 
-@lru_cache(maxsize=None)
+@cache
 def table_info(table: str) -> TableInfo:
     """Parse and return the provenance sidecar of ``table`` (also for missing tables)."""
     path = _data_dir() / f"{_file_id(table)}.toml"
@@ -197,7 +197,7 @@ def _check_grid(name, angles, rows, lo=0.0, hi=90.0):
         raise AeroTableError(f"{name}: column 'alpha_deg' outside [{lo}, {hi}] deg")
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_table(table: str) -> CoefficientTable:
     """Load, validate and return report table ``table`` (e.g. ``"C-10"``, ``"4-7"``).
 

@@ -17,11 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from .aerodynamics import aero_loads
 from .cases import GROUP_FIELDS, NUMERIC_FIELDS, normalise_cases
-from .dynamics import Environment, PointMassState, RigidBodyState, SixDof, ThreeDof
+from .dynamics import Environment, PointMassState, SixDof, ThreeDof
 from .missiles import make_body
-from .rigid_body import euler_from_quaternion, quaternion_from_euler, rotation_matrix
+from .rigid_body import euler_from_quaternion, quaternion_from_euler
 from .solve import STATUS_NAMES, SolverSettings, Status, integrate
 from .wind_field import Tornado, wind_velocity
 

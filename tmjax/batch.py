@@ -70,7 +70,8 @@ def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=
             bar.update(len(df))
 
     if scheduler:
-        from dask.distributed import Client, as_completed as dask_completed
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
 
         client = Client(scheduler) if isinstance(scheduler, str) else scheduler
         futures = {client.submit(_simulate_chunk, chunks[k], settings_kwargs, chunk_size, pure=False): k

@@ -16,7 +16,7 @@ CG offset (report Section IV-B, line 1244: "produced by a point mass located at 
 from __future__ import annotations
 
 import tomllib
-from functools import lru_cache
+from functools import cache, lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -27,7 +27,7 @@ import numpy as np
 from .aero_tables import load_table, table_info
 from .aerodynamics import CylinderAero, OctantAero, cylinder_from_table, octant_from_tables
 from .rigid_body import MassProperties, Part, build_mass_properties
-from .units import LBM_FT2, FOOT, POUND_MASS, to_si
+from .units import FOOT, LBM_FT2, POUND_MASS, to_si
 
 __all__ = ["Body", "catalogue", "missile_entry", "make_body", "aero_model", "CG_CONSTRUCTIONS"]
 
@@ -140,7 +140,7 @@ def _corner_to_centroid(table, transform: dict) -> dict:
     return {"CD": cd, "CL": np.where(edge, 0.0, cs), "Cm": np.where(edge, 0.0, cm)}
 
 
-@lru_cache(maxsize=None)
+@cache
 def aero_model(key: str, regime: str | None = None):
     """The aerodynamic model of missile ``key`` in Reynolds ``regime`` (cylinders)."""
     entry = missile_entry(key)
