@@ -109,3 +109,24 @@ def test_sweep_resume_after_kill(tmp_path):
     clean = pd.read_parquet(out)
     assert list(resumed["case_index"]) == list(range(6))
     assert np.array_equal(resumed["max_speed"].to_numpy(), clean["max_speed"].to_numpy())
+
+
+def test_sweep_writes_metadata_and_histories(tmp_path):
+    import json
+
+    import pyarrow.parquet as pq
+
+    spec = _spec(tmp_path, """
+        [base]
+        missile = "rod"
+        regime = "subcritical"
+        [grid]
+        z0 = ["5 ft", "10 ft"]
+    """)
+    out = tmp_path / "r.parquet"
+    assert main(["sweep", str(spec), "-o", str(out), "-q", "--histories", "1"]) == 0
+    meta = json.loads(pq.read_schema(out).metadata[b"tmjax"])
+    assert meta["units"]["max_speed"] == "m/s" and "spec_sha256_16" in meta
+    hist = pd.read_parquet(tmp_path / "r.histories.parquet")
+    assert set(hist["case_index"]) == {1} and hist["z"].iloc[0] == pytest.approx(10 * FOOT)
+    assert main(["sweep", str(spec), "-o", str(out), "-q", "--histories", "7"]) == 2

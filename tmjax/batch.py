@@ -39,6 +39,24 @@ def _write_atomic(df: pd.DataFrame, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def write_histories(cases: list[dict], indices, out: Path, *, settings_kwargs=None, n: int = 401) -> Path:
+    """Time histories of the selected cases as one long-form Parquet file (``case_index``, t, ...)."""
+    from .api import trajectory
+    from .solve import SolverSettings
+
+    settings = SolverSettings(**(settings_kwargs or {}))
+    frames = []
+    for i in indices:
+        if not 0 <= i < len(cases):
+            raise ValueError(f"--histories: case index {i} outside 0..{len(cases) - 1}")
+        h = trajectory(cases[i], n=n, settings=settings)
+        h.insert(0, "case_index", i)
+        frames.append(h)
+    path = out.with_name(out.stem + ".histories.parquet")
+    _write_atomic(pd.concat(frames, ignore_index=True), path)
+    return path
+
+
 def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=64, workers=1,
               resume=False, scheduler=None, metadata=None, progress=True, fmt="parquet") -> pd.DataFrame:
     """Run ``cases`` chunk by chunk into ``out`` (see the module docstring); return all rows."""

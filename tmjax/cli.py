@@ -30,6 +30,11 @@ def _cmd_sweep(args) -> int:
         metadata={"spec": str(args.spec), "spec_sha256_16": spec_hash(args.spec)},
         progress=not args.quiet, fmt="csv" if args.csv else "parquet",
     )
+    if args.histories:
+        from .batch import write_histories
+
+        idx = [int(i) for i in args.histories.split(",")]
+        print(f"time histories -> {write_histories(cases, idx, out, settings_kwargs=solver)}")
     counts = Counter(result["status"])
     print(f"{len(result)} cases -> {out}; status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     if args.show:
@@ -74,7 +79,23 @@ def _cmd_plot(args) -> int:
         if not args.input or not args.x or not args.y:
             raise ValueError("plot sweep: needs RESULTS, --x and --y")
         df = pd.read_parquet(args.input) if args.input.endswith(".parquet") else pd.read_csv(args.input)
-        path = plots.sweep_figure(df, args.x, args.y.split(","), Path(args.output) / f"sweep_{args.x}.png")
+        ys = args.y.split(",")
+        kwargs = {}
+        if args.report:
+            import tomllib
+
+            from .units import FOOT, MILE, MPH
+            from .validate import REPORT_DIR
+
+            figs = tomllib.loads((REPORT_DIR / "figures.toml").read_text())
+            if args.report not in figs:
+                raise ValueError(f"--report: {args.report!r}; valid: {sorted(figs)}")
+            fig = figs[args.report]
+            x_scale = {"mph": MPH, "mi": MILE, "deg": 1.0, "ft": FOOT}[fig["x_unit"]]
+            ref = {y: pts for y, pts in fig.get("points", {}).items() if y in ys}
+            kwargs = dict(reference=ref, x_scale=x_scale, x_unit=fig["x_unit"], y_scale=FOOT, y_unit="ft, ft/s")
+            df = df[df["missile"] == "pipe12"] if "missile" in df else df
+        path = plots.sweep_figure(df, args.x, ys, Path(args.output) / f"sweep_{args.x}.png", **kwargs)
         print(path)
         return 0
     raise ValueError(f"plot: unknown figure {args.what!r}")
@@ -93,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", help="dask.distributed scheduler address (e.g. tcp://host:8786)")
     p.add_argument("--csv", action="store_true", help="write CSV (+ .meta.json) instead of Parquet")
     p.add_argument("--show", action="store_true", help="print the result table")
+    p.add_argument("--histories", help="comma-separated case indices whose time histories to save "
+                   "(long-form Parquet OUT.histories.parquet)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
 
@@ -108,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x", help="x column (plot sweep)")
     p.add_argument("--y", help="comma-separated y columns (plot sweep)")
     p.add_argument("--formulation", default="jpl1978", help="car-sample formulation (default jpl1978)")
+    p.add_argument("--report", help="overlay the report's stated points (fig-4-2, fig-4-3, fig-4-4)")
     p.set_defaults(func=_cmd_plot)
     return parser
 
