@@ -140,21 +140,19 @@ def test_rotation_about_vertical_rotates_answer_analytic():
 
 
 def test_batch_equals_single_runs_and_chunk_invariance():
-    """self: simulate of N cases equals N single runs; bit-for-bit for a fixed chunk size
-    whatever the case order and padding, and to the integration tolerance across chunk
-    sizes (different batch shapes compile to different vector code, whose last-bit
-    differences in exp/sin shift adaptive step choices)."""
+    """self: simulate of N cases equals N single runs bit-for-bit, whatever the chunk size,
+    the case order and the padding (explicit 3x3 arithmetic and a minimum batch width of 4
+    keep the compiled arithmetic identical)."""
     rng = np.random.default_rng(0)
     cases = [dict(BASE, yaw=float(rng.uniform(0, 360)), pitch=float(rng.uniform(-60, 60)),
                   q0=float(rng.uniform(-3, 3)), z0=float(rng.uniform(2, 30))) for _ in range(5)]
     batch = tmjax.simulate(cases, chunk_size=4)
     single = pd.concat([tmjax.simulate([c], chunk_size=1) for c in cases], ignore_index=True)
-    rev = tmjax.simulate(cases[::-1], chunk_size=4).iloc[::-1].reset_index(drop=True)
-    part = tmjax.simulate(cases[:2], chunk_size=4)
-    for col in ("max_speed", "range", "impact_time"):
-        assert np.array_equal(batch[col].to_numpy(), rev[col].to_numpy())
-        assert np.array_equal(batch[col].to_numpy()[:2], part[col].to_numpy())
-        assert np.allclose(batch[col].to_numpy(), single[col].to_numpy(), rtol=1e-5)
+    rev = tmjax.simulate(cases[::-1], chunk_size=3).iloc[::-1].reset_index(drop=True)
+    wide = tmjax.simulate(cases, chunk_size=8)
+    for col in ("max_speed", "range", "impact_time", "max_height"):
+        for other in (single, rev, wide):
+            assert np.array_equal(batch[col].to_numpy(), other[col].to_numpy()), col
 
 
 def test_tolerance_convergence():

@@ -43,6 +43,9 @@ OUTPUT_COLUMNS = {
     "steps": "-",
     "status": "-",
 }
+#: Smallest vmapped batch width (see :func:`simulate`); measured: widths 4, 5, 8, 16 give
+#: bit-identical results on x86-64, widths 1-3 do not.
+_MIN_WIDTH = 4
 _MONITORS = ("max_speed", "max_horizontal_speed", "max_height", "max_range")
 
 
@@ -195,7 +198,9 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
             }
             for start in range(0, len(rows), chunk_size):
                 stop = min(start + chunk_size, len(rows))
-                pad = chunk_size - (stop - start)
+                # Batches narrower than _MIN_WIDTH compile to different (scalar) vector code
+                # whose last bits differ; padding keeps results bit-identical across chunk sizes.
+                pad = max(chunk_size, _MIN_WIDTH) - (stop - start)
                 batch = {
                     k: jnp.asarray(np.concatenate([v[start:stop], np.repeat(v[stop - 1 : stop], pad)]))
                     for k, v in numeric.items()

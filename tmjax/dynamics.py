@@ -45,7 +45,14 @@ import jax.numpy as jnp
 
 from .aerodynamics import aero_loads
 from .missiles import Body
-from .rigid_body import euler_rigid_body, quaternion_derivative, rotation_matrix
+from .rigid_body import (
+    euler_rigid_body,
+    matvec,
+    quaternion_derivative,
+    rotation_matrix,
+    solve3,
+    transpose_matvec,
+)
 from .wind_field import Tornado, wind_velocity
 
 __all__ = [
@@ -117,7 +124,7 @@ class SixDof(eqx.Module):
 
     def angular_velocity(self, state: RigidBodyState):
         """omega_b = I^-1 L_b (eq. II-10) [rad/s]."""
-        return jnp.linalg.solve(self.inertia(), state.angular_momentum)
+        return solve3(self.inertia(), state.angular_momentum)
 
     def reference_point(self, state: RigidBodyState) -> Kinematics:
         """Position and velocity of the body reference point O (inertial)."""
@@ -127,19 +134,19 @@ class SixDof(eqx.Module):
         r_cg = self.body.mass_properties.cg
         omega = self.angular_velocity(state)
         return Kinematics(
-            state.position - T @ r_cg, state.velocity - T @ jnp.cross(omega, r_cg)
+            state.position - matvec(T, r_cg), state.velocity - matvec(T, jnp.cross(omega, r_cg))
         )
 
     def initial_state(self, position_O, velocity_O, quaternion, omega_body) -> RigidBodyState:
         """State from the reference point's position/velocity, attitude and body rates."""
         T = rotation_matrix(quaternion)
-        L = self.inertia() @ omega_body
+        L = matvec(self.inertia(), omega_body)
         if self.formulation != "newton-euler":
             return RigidBodyState(position_O, velocity_O, quaternion, L)
         r_cg = self.body.mass_properties.cg
         return RigidBodyState(
-            position_O + T @ r_cg,
-            velocity_O + T @ jnp.cross(omega_body, r_cg),
+            position_O + matvec(T, r_cg),
+            velocity_O + matvec(T, jnp.cross(omega_body, r_cg)),
             quaternion,
             L,
         )
@@ -150,7 +157,7 @@ class SixDof(eqx.Module):
         omega = self.angular_velocity(state)
         ref = self.reference_point(state)
         wind = wind_velocity(ref.position, t, self.tornado)
-        v_rel_body = T.T @ (wind - ref.velocity)  # eq. II-5: air relative to the body
+        v_rel_body = transpose_matvec(T, wind - ref.velocity)  # eq. II-5: air relative to the body
         aero = aero_loads(
             self.body.aero,
             v_rel_body,
@@ -168,14 +175,14 @@ class SixDof(eqx.Module):
         omega = self.angular_velocity(state)
         aero, _ = self.loads(t, state)
         gravity = jnp.array([0.0, 0.0, -self.environment.gravity])
-        acceleration = T @ aero.force / mp.mass + gravity  # eq. II-15, II-16
+        acceleration = matvec(T, aero.force) / mp.mass + gravity  # eq. II-15, II-16
         if self.formulation == "newton-euler":
             moment = aero.moment - jnp.cross(mp.cg, aero.force)
         else:
             # eq. II-19: weight moment about the reference point (body axes); sign: see the
             # module docstring ("jpl1978" = as the 1978 program computed it).
             sign = 1.0 if self.formulation == "jpl1978-physical" else -1.0
-            moment = aero.moment + sign * jnp.cross(mp.cg, T.T @ (mp.mass * gravity))
+            moment = aero.moment + sign * jnp.cross(mp.cg, transpose_matvec(T, mp.mass * gravity))
         return RigidBodyState(
             position=state.velocity,
             velocity=acceleration,

@@ -41,6 +41,9 @@ __all__ = [
     "quaternion_derivative",
     "euler_rigid_body",
     "skew",
+    "matvec",
+    "transpose_matvec",
+    "solve3",
 ]
 
 
@@ -141,6 +144,36 @@ def box_inertia(mass, length, width, thickness):
 # ---------------------------------------------------------------------------------------
 # Quaternion kinematics (Appendix B)
 # ---------------------------------------------------------------------------------------
+
+
+def matvec(A, x):
+    """A @ x for a 3x3 matrix, written elementwise.
+
+    An explicit sum keeps the arithmetic identical whatever the batch shape under
+    ``vmap`` (a batched dot or LAPACK call may reorder the sums), which makes results
+    bit-for-bit independent of the chunk size.
+    """
+    return A[..., :, 0] * x[..., None, 0] + A[..., :, 1] * x[..., None, 1] + A[..., :, 2] * x[..., None, 2]
+
+
+def transpose_matvec(A, x):
+    """A^T @ x for a 3x3 matrix, elementwise (see :func:`matvec`)."""
+    return A[..., 0, :] * x[..., 0, None] + A[..., 1, :] * x[..., 1, None] + A[..., 2, :] * x[..., 2, None]
+
+
+def solve3(A, b):
+    """Solve A x = b for a 3x3 matrix by Cramer's rule (elementwise; see :func:`matvec`).
+
+    Used for omega = I^-1 L with the (symmetric positive definite) inertia tensor.
+    """
+    c0 = jnp.cross(A[..., :, 1], A[..., :, 2])
+    c1 = jnp.cross(A[..., :, 2], A[..., :, 0])
+    c2 = jnp.cross(A[..., :, 0], A[..., :, 1])
+    det = jnp.sum(A[..., :, 0] * c0, axis=-1)
+    x0 = jnp.sum(b * c0, axis=-1)
+    x1 = jnp.sum(b * c1, axis=-1)
+    x2 = jnp.sum(b * c2, axis=-1)
+    return jnp.stack([x0, x1, x2], axis=-1) / det[..., None]
 
 
 def skew(v):
