@@ -57,7 +57,7 @@ def write_histories(cases: list[dict], indices, out: Path, *, settings_kwargs=No
     return path
 
 
-def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=64, workers=1,
+def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=64, workers=None,
               resume=False, scheduler=None, metadata=None, progress=True, fmt="parquet") -> pd.DataFrame:
     """Run ``cases`` chunk by chunk into ``out`` (see the module docstring); return all rows."""
     from . import __version__
@@ -74,6 +74,8 @@ def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=
         for p in parts_dir.glob("part-*.parquet*"):
             p.unlink()
     todo = [k for k in range(len(chunks)) if not names[k].exists()]
+    if workers is None:  # one worker per core, never more than there are chunks to run
+        workers = max(1, min(os.cpu_count() or 1, len(todo)))
     bar = None
     if progress:
         from tqdm import tqdm

@@ -108,7 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run a sweep spec (TOML) to Parquet/CSV")
     p.add_argument("spec", help="sweep spec file (see tmjax/sweep.py)")
     p.add_argument("-o", "--output", help="output file (default out/<spec>.parquet)")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per core, at most one per chunk; "
+                        "measured 1.58x faster than one process on 2 cores, benchmarks/workers.py)")
     p.add_argument("--chunk-size", type=int, default=64, help="cases per vmapped chunk (default 64)")
     p.add_argument("--resume", action="store_true", help="keep finished chunks of an interrupted run")
     p.add_argument("--scheduler", help="dask.distributed scheduler address (e.g. tcp://host:8786)")
