@@ -12,6 +12,7 @@ configure_compilation_cache()
 from . import constants, units, wind_field  # noqa: E402
 from .api import OUTPUT_COLUMNS, simulate, trajectory  # noqa: E402
 from .cases import CaseError  # noqa: E402
+from .sensitivity import sensitivity  # noqa: E402
 from .solve import SolverSettings  # noqa: E402
 from .wind_field import Tornado, wind_velocity  # noqa: E402
 
@@ -20,6 +21,7 @@ __version__ = "0.1.0"
 __all__ = [
     "simulate",
     "trajectory",
+    "sensitivity",
     "SolverSettings",
     "Tornado",
     "wind_velocity",

@@ -43,6 +43,19 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_sensitivity(args) -> int:
+    from .sensitivity import sensitivity
+    from .sweep import expand_spec, load_spec
+
+    cases = expand_spec(load_spec(args.spec))
+    df = sensitivity(cases, outputs=tuple(args.outputs.split(",")), wrt=tuple(args.wrt.split(",")))
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    (df.to_csv(out, index=False) if out.suffix == ".csv" else df.to_parquet(out, index=False))
+    print(f"{len(df)} cases -> {out}")
+    return 0
+
+
 def _cmd_validate(args) -> int:
     from .validate import TABLES, run_validation, summarise, write_validation
 
@@ -120,6 +133,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "(long-form Parquet OUT.histories.parquet)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("sensitivity", help="derivatives of outputs wrt case parameters (autodiff)")
+    p.add_argument("spec", help="sweep spec file")
+    p.add_argument("-o", "--output", default="out/sensitivity.parquet", help="output .parquet or .csv")
+    p.add_argument("--outputs", default="max_speed,range", help="comma-separated outputs")
+    p.add_argument("--wrt", default="vmax,utc,r1", help="comma-separated parameters (case fields, azimuth)")
+    p.set_defaults(func=_cmd_sensitivity)
 
     p = sub.add_parser("validate", help="reproduce the report's Tables 4-2..4-6, 4-11")
     p.add_argument("-o", "--output", default="validation", help="output directory (default validation/)")
