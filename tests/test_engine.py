@@ -170,11 +170,14 @@ def test_maxima_are_true_maxima_of_the_continuous_solution():
     res = tmjax.simulate([BASE]).iloc[0]
     hist = tmjax.trajectory(BASE, n=5001)
     dense = hist["speed"].max()
-    assert res["max_speed"] >= dense - 1e-9
+    # trajectory() is a separately compiled program: it agrees with simulate() to the
+    # integration tolerance (~1e-8 relative), not to the last bit
+    assert res["max_speed"] >= dense * (1 - 1e-6)
     # here the speed peaks at impact; the history's last sample may stop just short of it
     assert res["max_speed"] == pytest.approx(max(dense, res["impact_speed"]), rel=1e-7)
     hs = hist["u"].pow(2).add(hist["v"].pow(2)).pow(0.5).max()
-    assert res["max_horizontal_speed"] >= hs - 1e-9
+    assert res["max_horizontal_speed"] >= hs * (1 - 1e-6)
+    assert res["max_horizontal_speed"] == pytest.approx(hs, rel=1e-4)
     assert res["max_height"] == pytest.approx(hist["z"].max(), rel=1e-6)
     z = hist["z"].dropna()
     assert 0.0 <= z.iloc[-1] < 0.05  # the run stops at the ground, not before or after
