@@ -72,10 +72,9 @@ def build_model(params: dict, group: dict):
     if int(group["dof"]) == 3:
         model = ThreeDof(tornado=tornado, flight_parameter=params["flight_parameter"], environment=env)
         return model, PointMassState(position, velocity)
-    mass = jnp.where(jnp.isnan(params["mass"]), jnp.nan, params["mass"])
     body = make_body(
         group["missile"],
-        mass=None if group.get("default_mass", True) else mass,
+        mass=None if group.get("default_mass", True) else params["mass"],
         cg_offset=params["cg_offset"],
         regime=group["regime"] or None,
         cg_construction=group["cg_construction"],

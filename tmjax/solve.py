@@ -259,17 +259,16 @@ def integrate(
         # ---- running maxima (samples up to the end of the step or the impact) ---------
         t_end = jnp.where(hit, t_impact, t1)
         valid = ts <= t_end
-        mon = jax.vmap(monitors)(ts, ys)  # (s, k)
+        mon_raw = jax.vmap(monitors)(ts, ys)  # (s, k)
         y_end = _where(hit, y_impact, jax.tree.map(lambda x: x[-1], ys))
         mon_end = monitors(t_end, y_end)
-        mon = jnp.where(valid[:, None], mon, -jnp.inf)
+        mon = jnp.where(valid[:, None], mon_raw, -jnp.inf)
         best = jnp.argmax(mon, axis=0)  # (k,)
-        # parabolic refinement through the best sample and its neighbours
-        fr = jnp.concatenate([jnp.zeros(1), fractions])
-        i = jnp.clip(best + 1, 1, settings.samples - 1)  # index into fr/ts_all
-        ts_all = t + fr * h
-        ys_all = jax.vmap(interp.evaluate)(ts_all)
-        m_all = jax.vmap(monitors)(ts_all, ys_all)  # (s+1, k)
+        # parabolic refinement through the best sample and its neighbours; samples at the
+        # step start (the current state) and at the interior points
+        ts_all = jnp.concatenate([t[None], ts])
+        m_all = jnp.concatenate([monitors(t, y)[None], mon_raw])  # (s+1, k)
+        i = jnp.clip(best + 1, 1, settings.samples - 1)  # index into ts_all
         kk = jnp.arange(k)
         fa, fb, fc = m_all[i - 1, kk], m_all[i, kk], m_all[i + 1, kk]
         denom = fa - 2.0 * fb + fc
