@@ -152,6 +152,38 @@ def _group_key(row) -> tuple:
     return tuple((k, row[k]) for k in GROUP_FIELDS)
 
 
+def padded_batches(frame: pd.DataFrame, chunk_size: int):
+    """Cut normalised cases into compiled-program groups and fixed-width padded chunks.
+
+    Yields ``(group, target_rows, batch, n)``: the static group fields (plus
+    ``default_mass``: the catalogue mass is used unless the case gives one), the frame rows
+    of the chunk, the numeric case fields as arrays of width max(chunk_size, _MIN_WIDTH)
+    (padded with copies of the last case), and the number of real cases. Batches narrower
+    than _MIN_WIDTH compile to different (scalar) vector code whose last bits differ;
+    padding keeps results bit-identical across chunk sizes.
+    """
+    for key, idx in frame.groupby(list(GROUP_FIELDS), sort=False).groups.items():
+        idx = np.asarray(idx)
+        masses = frame.loc[idx, "mass"].to_numpy(float)
+        for use_default in (True, False):
+            sel = np.isnan(masses) if use_default else ~np.isnan(masses)
+            if not sel.any():
+                continue
+            rows = idx[sel]
+            group = dict(zip(GROUP_FIELDS, key, strict=True))
+            group["dof"] = int(group["dof"])
+            group["default_mass"] = use_default
+            numeric = {k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS}
+            for start in range(0, len(rows), chunk_size):
+                stop = min(start + chunk_size, len(rows))
+                pad = max(chunk_size, _MIN_WIDTH) - (stop - start)
+                batch = {
+                    k: jnp.asarray(np.concatenate([v[start:stop], np.repeat(v[stop - 1 : stop], pad)]))
+                    for k, v in numeric.items()
+                }
+                yield group, rows[start:stop], batch, stop - start
+
+
 def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int = 64,
              progress=None) -> pd.DataFrame:
     """Run every case to ground impact; return the inputs with the outputs appended.
@@ -178,40 +210,14 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
     frame = normalise_cases(cases)
     results = {name: np.full(len(frame), np.nan) for name in OUTPUT_COLUMNS if name != "status"}
     status = np.full(len(frame), Status.INVALID, dtype=int)
-    for key, idx in frame.groupby(list(GROUP_FIELDS), sort=False).groups.items():
-        idx = np.asarray(idx)
-        sub = frame.loc[idx]
-        # the catalogue mass is used unless the case gives one (static per group)
-        masses = sub["mass"].to_numpy(float)
-        for use_default in (True, False):
-            sel = np.isnan(masses) if use_default else ~np.isnan(masses)
-            if not sel.any():
-                continue
-            rows = idx[sel]
-            group = dict(zip(GROUP_FIELDS, key, strict=True))
-            group["dof"] = int(group["dof"])
-            group["default_mass"] = use_default
-            fn = _compiled(tuple(sorted(group.items())), settings)
-            numeric = {
-                k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS
-            }
-            for start in range(0, len(rows), chunk_size):
-                stop = min(start + chunk_size, len(rows))
-                # Batches narrower than _MIN_WIDTH compile to different (scalar) vector code
-                # whose last bits differ; padding keeps results bit-identical across chunk sizes.
-                pad = max(chunk_size, _MIN_WIDTH) - (stop - start)
-                batch = {
-                    k: jnp.asarray(np.concatenate([v[start:stop], np.repeat(v[stop - 1 : stop], pad)]))
-                    for k, v in numeric.items()
-                }
-                out = jax.device_get(fn(batch))
-                n = stop - start
-                target = rows[start:stop]
-                for name in results:
-                    results[name][target] = np.asarray(out[name])[:n]
-                status[target] = np.asarray(out["status"])[:n]
-                if progress is not None:
-                    progress(n)
+    for group, target, batch, n in padded_batches(frame, chunk_size):
+        fn = _compiled(tuple(sorted(group.items())), settings)
+        out = jax.device_get(fn(batch))
+        for name in results:
+            results[name][target] = np.asarray(out[name])[:n]
+        status[target] = np.asarray(out["status"])[:n]
+        if progress is not None:
+            progress(n)
     df = frame.copy()
     failed = status != Status.OK
     for name, values in results.items():

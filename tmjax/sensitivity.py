@@ -18,12 +18,11 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from .api import _case_outputs
-from .cases import GROUP_FIELDS, NUMERIC_FIELDS, normalise_cases
+from .api import _case_outputs, padded_batches
+from .cases import NUMERIC_FIELDS, normalise_cases
 from .solve import STATUS_NAMES, SolverSettings, Status
 
 __all__ = ["sensitivity", "DERIVED_PARAMETERS"]
@@ -82,32 +81,14 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
     values = {o: np.full(n, np.nan) for o in outputs}
     derivs = {(o, f): np.full(n, np.nan) for o in outputs for f in fields}
     status = np.full(n, Status.INVALID)
-    for key, idx in frame.groupby(list(GROUP_FIELDS), sort=False).groups.items():
-        idx = np.asarray(idx)
-        group = dict(zip(GROUP_FIELDS, key, strict=True))
-        group["dof"] = int(group["dof"])
-        masses = frame.loc[idx, "mass"].to_numpy(float)
-        for use_default in (True, False):
-            sel = np.isnan(masses) if use_default else ~np.isnan(masses)
-            if not sel.any():
-                continue
-            rows = idx[sel]
-            g = {**group, "default_mass": use_default}
-            fn = _compiled(tuple(sorted(g.items())), settings, outputs, fields)
-            numeric = {k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS}
-            for start in range(0, len(rows), chunk_size):
-                stop = min(start + chunk_size, len(rows))
-                pad = max(chunk_size, 4) - (stop - start)
-                batch = {k: jnp.asarray(np.concatenate([v[start:stop], np.repeat(v[stop - 1:stop], pad)]))
-                         for k, v in numeric.items()}
-                vals, jac = jax.device_get(fn(batch))
-                m = stop - start
-                target = rows[start:stop]
-                status[target] = np.asarray(vals["status"])[:m]
-                for o in outputs:
-                    values[o][target] = np.asarray(vals[o])[:m]
-                    for f in fields:
-                        derivs[(o, f)][target] = np.asarray(jac[o][f])[:m]
+    for group, target, batch, m in padded_batches(frame, chunk_size):
+        fn = _compiled(tuple(sorted(group.items())), settings, outputs, fields)
+        vals, jac = jax.device_get(fn(batch))
+        status[target] = np.asarray(vals["status"])[:m]
+        for o in outputs:
+            values[o][target] = np.asarray(vals[o])[:m]
+            for f in fields:
+                derivs[(o, f)][target] = np.asarray(jac[o][f])[:m]
     df = frame.copy()
     ok = status == Status.OK
     for o in outputs:
