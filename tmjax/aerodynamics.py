@@ -38,6 +38,7 @@ __all__ = [
     "OctantAero",
     "AeroResult",
     "aero_loads",
+    "kink_distances",
     "cylinder_from_table",
     "octant_from_tables",
 ]
@@ -177,6 +178,30 @@ def aero_loads(model, v_rel_body, omega_body, *, density, area, length) -> AeroR
         coefficients=coef,
         airspeed=speed,
     )
+
+
+def kink_distances(model, v_rel_body):
+    """Signed distances to the attitudes where the loads of :func:`aero_loads` have a kink.
+
+    The tables are interpolated linearly, so the loads are continuous but their slope
+    jumps at every interior node alpha_j (and phi_m), and where the reflection into the
+    first octant folds: alpha' = 90 deg (d_x = 0) and, for three-plane bodies, phi' = 0 or
+    90 deg (d_y = 0, d_z = 0), d being the oncoming-wind direction in body axes. Returns
+    (d_x[, d_y, d_z], alpha' - alpha_j..., [phi' - phi_m...]) (direction components and
+    degrees). :mod:`tmjax.sensitivity` stops the integrator on these so that the
+    sensitivities are not integrated across a jump of their own right-hand side.
+    """
+    speed = _safe_norm(v_rel_body)
+    d = -v_rel_body / jnp.where(speed > _EPS, speed, 1.0)
+    dr = jnp.abs(d)
+    alpha = jnp.rad2deg(jnp.arctan2(_safe_norm(dr[1:]), dr[0]))
+    parts = [d[:1]] if isinstance(model, CylinderAero) else [d]
+    parts.append(alpha - model.alpha_deg[1:-1])
+    if isinstance(model, OctantAero) and model.phi_deg.shape[0] > 2:
+        lateral = _safe_norm(dr[1:]) > 1e-9
+        phi = jnp.rad2deg(jnp.arctan2(jnp.where(lateral, dr[1], 0.0), jnp.where(lateral, dr[2], 1.0)))
+        parts.append(phi - model.phi_deg[1:-1])
+    return jnp.concatenate(parts)
 
 
 # ---------------------------------------------------------------------------------------

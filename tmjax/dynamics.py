@@ -43,7 +43,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from .aerodynamics import aero_loads
+from .aerodynamics import aero_loads, kink_distances
 from .missiles import Body
 from .rigid_body import (
     euler_rigid_body,
@@ -53,7 +53,7 @@ from .rigid_body import (
     solve3,
     transpose_matvec,
 )
-from .wind_field import Tornado, wind_velocity
+from .wind_field import Tornado, discontinuity_distances, kink_heights, wind_velocity
 
 __all__ = [
     "Environment",
@@ -151,6 +151,22 @@ class SixDof(eqx.Module):
             L,
         )
 
+    def discontinuities(self, t, state: RigidBodyState):
+        """Signed distances of the reference point to the wind field's discontinuity surfaces."""
+        return discontinuity_distances(self.reference_point(state).position, t, self.tornado)
+
+    def kinks(self, t, state: RigidBodyState):
+        """Signed distances to where the vector field is continuous but not smooth.
+
+        The wind's profile switch at z = alpha and the coefficient tables' nodes and folds
+        (:func:`tmjax.aerodynamics.kink_distances`).
+        """
+        T = rotation_matrix(state.quaternion)
+        ref = self.reference_point(state)
+        wind = wind_velocity(ref.position, t, self.tornado)
+        v_rel_body = transpose_matvec(T, wind - ref.velocity)
+        return jnp.concatenate([kink_heights(ref.position, self.tornado), kink_distances(self.body.aero, v_rel_body)])
+
     def loads(self, t, state: RigidBodyState):
         """Aerodynamic loads (body axes, about O) and the wind at O: (AeroResult, wind)."""
         T = rotation_matrix(state.quaternion)
@@ -205,6 +221,14 @@ class ThreeDof(eqx.Module):
 
     def reference_point(self, state: PointMassState) -> Kinematics:
         return Kinematics(state.position, state.velocity)
+
+    def discontinuities(self, t, state: PointMassState):
+        """Signed distances of the point mass to the wind field's discontinuity surfaces."""
+        return discontinuity_distances(state.position, t, self.tornado)
+
+    def kinks(self, t, state: PointMassState):
+        """Signed distance to the wind's profile switch at z = alpha."""
+        return kink_heights(state.position, self.tornado)
 
     def vector_field(self, t, state: PointMassState, args=None) -> PointMassState:
         wind = wind_velocity(state.position, t, self.tornado)

@@ -54,6 +54,8 @@ __all__ = [
     "stationary_wind",
     "storm_centre",
     "wind_velocity",
+    "discontinuity_distances",
+    "kink_heights",
 ]
 
 
@@ -299,3 +301,25 @@ def wind_velocity(position, t, tornado: Tornado):
         axis=-1,
     )
     return wind + translation
+
+
+def discontinuity_distances(position, t, tornado: Tornado):
+    """Signed horizontal distances [m] to the surfaces where the wind is discontinuous.
+
+    The radial factor (1/r) dPsi/dr on w (eq. II-1 as the code computes it, PSIROR) jumps
+    from 2 to -2/(r0^2 - 1) at r = r1 and from that to 0 at r = r0, so w, and with it the
+    vector field of the trajectory, is discontinuous on the two vertical cylinders
+    r = r1 and r = r0 about the moving centre. Returns (r - r1, r - r0) at the
+    inertial ``position`` (shape [3]) and time ``t``: negative inside. Used to stop the
+    integrator on these surfaces and to apply the jump of the sensitivities there
+    (:mod:`tmjax.sensitivity`).
+    """
+    xc, yc = storm_centre(t, tornado)
+    r = _safe_sqrt((position[0] - xc) ** 2 + (position[1] - yc) ** 2)
+    return jnp.stack([r - tornado.r1, r - outer_radius(tornado)])
+
+
+def kink_heights(position, tornado: Tornado):
+    """Signed height above z = alpha [m], shape (1,): w switches between the low- and
+    high-level forms of eq. II-3 there (continuous, with a jump in slope)."""
+    return position[2:3] - tornado.alpha
