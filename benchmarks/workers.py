@@ -1,22 +1,50 @@
-"""Local parallelism: one process vs N worker processes for the same sweep (issue: batch jobs).
+"""Local parallelism on one machine: 1 process vs N worker processes vs N XLA host devices.
 
 Runs the same randomized 12-in-pipe sweep (Section IV-B4 base case, random attitude and
-rates) through ``tmjax.batch.run_sweep`` with 1 and with N worker processes, reports
-trajectories per second for each and their ratio, and checks the results are identical.
-Compile time is included (each worker compiles, or reads the persistent cache).
+rates) three ways and reports trajectories per second for each, relative to one process,
+and checks every result equal to the one-process run (to the last bit, or prints the
+largest difference):
 
-    python benchmarks/workers.py            # N = 2, 256 cases
-    python benchmarks/workers.py --smoke    # 16 cases (CI)
+* ``1 process``: ``tmjax.batch.run_sweep(..., workers=1)`` (vmapped chunks, one device).
+* ``N workers``: ``run_sweep(..., workers=N)``: N spawned processes, one chunk at a time each.
+* ``N XLA devices``: one process started with
+  ``XLA_FLAGS=--xla_force_host_platform_device_count=N``; each group of N chunks runs as
+  one ``jax.pmap`` (``--xla-impl pmap``, default) or one sharded ``jax.jit`` over a
+  1-D device mesh (``--xla-impl jit``) of the same per-case program (``tmjax.api``'s
+  vmapped ``_case_outputs``). Each device gets a vmapped chunk of ``--chunk-size`` cases,
+  so the per-device batch width is the same as in the other two modes.
+
+Worker processes run the very same compiled program as one process, so their results must
+be bit-identical (the exit status checks it); the XLA-device program is compiled
+differently (pmap / sharded jit), so last-bit differences are reported, and more than 1e-12
+relative fails. The CPU column is the user + system time of all processes involved: on a
+machine shared with other jobs the wall times mostly measure the other jobs, while the CPU
+time shows the work each mode adds (process start-up, import, compile).
+
+Compile time is included in every wall time (each worker compiles, or reads the persistent
+cache); the XLA-device run is timed twice: the whole subprocess (interpreter start, import,
+compile, run; comparable with the worker pool, which also starts processes) and in-process
+from the first compile (comparable with the one-process run, which runs in this process).
+
+    python benchmarks/workers.py            # N = 2, 256 cases, chunk 32
+    python benchmarks/workers.py --smoke    # 16 cases, chunk 4 (CI)
 """
 
 import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
-from tmjax.batch import run_sweep
+COMPARED = ("max_speed", "max_horizontal_speed", "max_height", "max_range", "range",
+            "impact_speed", "impact_time", "steps", "status")
 
 
 def cases(n, seed=0):
@@ -26,30 +54,160 @@ def cases(n, seed=0):
             for _ in range(n)]
 
 
+def run_xla_devices(cs, chunk, ndev, impl="pmap"):
+    """Simulate ``cs`` over ``ndev`` XLA devices of this process; return (results, compile+run s).
+
+    Needs ``XLA_FLAGS=--xla_force_host_platform_device_count=ndev`` set before JAX starts.
+    Same grouping and padding as ``tmjax.simulate`` (``padded_batches``), with batch
+    width ``chunk * ndev`` reshaped to ``(ndev, chunk)``: device d runs cases
+    ``d*chunk .. (d+1)*chunk - 1`` of the batch as one vmapped chunk.
+    """
+    import jax
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    from tmjax.api import OUTPUT_COLUMNS, _case_outputs, padded_batches
+    from tmjax.cases import normalise_cases
+    from tmjax.solve import STATUS_NAMES, SolverSettings, Status
+
+    devices = jax.devices()[:ndev]
+    if len(devices) != ndev:
+        raise RuntimeError(f"{len(jax.devices())} XLA devices, need {ndev}: set XLA_FLAGS="
+                           f"--xla_force_host_platform_device_count={ndev} before JAX starts")
+    settings = SolverSettings()
+    t0 = time.perf_counter()
+    frame = normalise_cases(cs)
+    names = [k for k in OUTPUT_COLUMNS if k != "status"]
+    results = {k: np.full(len(frame), np.nan) for k in names}
+    status = np.full(len(frame), Status.INVALID, dtype=int)
+    compiled = {}
+    for group, target, batch, n in padded_batches(frame, chunk * ndev):
+        key = tuple(sorted(group.items()))
+        if key not in compiled:
+            per_case = jax.vmap(lambda p, g=group: _case_outputs(p, g, settings))
+            if impl == "pmap":
+                compiled[key] = jax.pmap(per_case, devices=devices)
+            else:
+                sharding = NamedSharding(Mesh(np.array(devices), ("d",)), PartitionSpec("d"))
+                compiled[key] = jax.jit(jax.vmap(per_case), in_shardings=sharding, out_shardings=sharding)
+        b = {k: v.reshape(ndev, -1) for k, v in batch.items()}
+        out = jax.device_get(compiled[key](b))
+        for k in names:
+            results[k][target] = np.asarray(out[k]).reshape(-1)[:n]
+        status[target] = np.asarray(out["status"]).reshape(-1)[:n]
+    dt = time.perf_counter() - t0
+    failed = status != Status.OK
+    for k in names:
+        if k != "steps":
+            results[k][failed] = np.nan
+    df = pd.DataFrame(results)
+    df["status"] = [STATUS_NAMES[int(s)] for s in status]
+    return df, dt
+
+
+def _xla_child(args):
+    cs = cases(args.n)
+    df, dt = run_xla_devices(cs, args.chunk_size, args.xla_devices, args.xla_impl)
+    df.to_parquet(args.xla_child)
+    print(json.dumps({"in_process_s": dt}))
+    return 0
+
+
+def _compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[bool, float]:
+    """(all compared columns identical, largest relative difference of the numeric ones)."""
+    same, worst = True, 0.0
+    for c in COMPARED:
+        x, y = a[c].to_numpy(), b[c].to_numpy()
+        if c == "status":
+            same &= bool(np.array_equal(x, y))
+            continue
+        x, y = x.astype(float), y.astype(float)
+        same &= bool(np.array_equal(x, y, equal_nan=True))
+        ok = np.isfinite(x) & np.isfinite(y)
+        if ok.any():
+            worst = max(worst, float(np.max(np.abs(x[ok] - y[ok]) / np.maximum(np.abs(x[ok]), 1e-300))))
+    return same, worst
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=256)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="N: worker processes and XLA devices")
     p.add_argument("--chunk-size", type=int, default=32)
+    p.add_argument("--xla-impl", choices=["pmap", "jit"], default="pmap",
+                   help="how the N XLA host devices are used (default pmap)")
+    p.add_argument("--modes", default="process,workers,xla",
+                   help="comma-separated: workers, xla (one process always runs, as the reference)")
     p.add_argument("--smoke", action="store_true")
+    p.add_argument("--xla-child", help=argparse.SUPPRESS)  # internal: results path
+    p.add_argument("--xla-devices", type=int, default=2, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
-    n = 16 if a.smoke else a.n
-    chunk = 4 if a.smoke else a.chunk_size
-    cs = cases(n)
-    rows = []
-    results = {}
+    if a.smoke:
+        a.n, a.chunk_size = 16, 4
+    if a.xla_child:
+        return _xla_child(a)
+
+    from tmjax.batch import run_sweep
+
+    modes = a.modes.split(",")
+    cs = cases(a.n)
+    rows, results = [], {}
+
+    def cpu():  # user + system CPU seconds of this process and its reaped children
+        me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
     with tempfile.TemporaryDirectory() as tmp:
-        for w in (1, a.workers):
-            t = time.perf_counter()
-            results[w] = run_sweep(cs, Path(tmp) / f"w{w}.parquet", chunk_size=chunk, workers=w, progress=False)
-            dt = time.perf_counter() - t
-            rows.append((w, dt, n / dt))
-    same = np.array_equal(results[1]["max_speed"].to_numpy(), results[a.workers]["max_speed"].to_numpy())
-    print("| workers | wall s | trajectories/s |\n|---|---|---|")
-    for w, dt, rate in rows:
-        print(f"| {w} | {dt:.1f} | {rate:.1f} |")
-    print(f"\nratio {a.workers} workers / 1 process: {rows[1][2] / rows[0][2]:.2f}x; identical results: {same}")
-    return 0 if same else 1
+        # one process always runs: the reference every mode is checked against
+        t, c = time.perf_counter(), cpu()
+        results["1 process"] = run_sweep(cs, Path(tmp) / "w1.parquet", chunk_size=a.chunk_size, workers=1,
+                                         progress=False)
+        rows.append(("1 process", time.perf_counter() - t, cpu() - c, ""))
+        if "workers" in modes:
+            t, c = time.perf_counter(), cpu()
+            label = f"{a.workers} workers"
+            results[label] = run_sweep(cs, Path(tmp) / "wN.parquet", chunk_size=a.chunk_size, workers=a.workers,
+                                       progress=False)
+            rows.append((label, time.perf_counter() - t, cpu() - c, ""))
+        if "xla" in modes:
+            label = f"{a.workers} XLA devices ({a.xla_impl})"
+            path = Path(tmp) / "xla.parquet"
+            env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "")
+                                               + f" --xla_force_host_platform_device_count={a.workers}").strip()}
+            cmd = [sys.executable, __file__, "--n", str(a.n), "--chunk-size", str(a.chunk_size),
+                   "--xla-impl", a.xla_impl, "--xla-devices", str(a.workers), "--xla-child", str(path)]
+            t, c = time.perf_counter(), cpu()
+            proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+            dt, dc = time.perf_counter() - t, cpu() - c
+            if proc.returncode != 0:
+                tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
+                rows.append((label, float("nan"), dc, f"failed: {tail[:200]}"))
+            else:
+                inner = json.loads(proc.stdout.strip().splitlines()[-1])["in_process_s"]
+                results[label] = pd.read_parquet(path)
+                rows.append((label, dt, dc, f"in-process {inner:.1f} s ({a.n / inner:.1f} traj/s)"))
+    ref = results["1 process"]
+    base_rate = a.n / rows[0][1]
+    bit_identical, worst_xla = True, 0.0
+    print(f"{a.n} cases, chunk {a.chunk_size}, cpu_count {os.cpu_count()}, load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}\n")
+    print("| mode | wall s | trajectories/s | vs 1 process | CPU s (all processes) | identical to 1 process "
+          "| max rel. diff | note |")
+    print("|---|---|---|---|---|---|---|---|")
+    for label, dt, dc, note in rows:
+        same, worst = _compare(ref, results[label]) if label in results else (False, float("inf"))
+        if "XLA" in label:
+            worst_xla = max(worst_xla, worst)
+        else:
+            bit_identical &= same
+        rate = a.n / dt
+        print(f"| {label} | {dt:.1f} | {rate:.1f} | {rate / base_rate:.2f}x | {dc:.1f} | {same} | {worst:.1e} | {note} |")
+    # worker processes run the very same compiled program: bit-identical by construction.
+    # XLA devices run a differently compiled (pmap/sharded) program: last-bit differences
+    # are possible; more than 1e-12 relative would be a bug.
+    print(f"\nidentical results: {bit_identical}")
+    if "xla" in modes:
+        print(f"XLA devices: max relative difference to 1 process {worst_xla:.1e}")
+    return 0 if bit_identical and worst_xla <= 1e-12 else 1
 
 
 if __name__ == "__main__":

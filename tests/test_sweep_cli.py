@@ -1,5 +1,6 @@
 """Sweep specs, CLI exit codes, batch resume (tier: self)."""
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -65,6 +66,21 @@ def test_azimuth_placement():
     ('[random]\nn = 2\nyaw = { low = "10 deg", high = "0 deg" }', r"\[random\] yaw"),
     ('[bogus]\nx = 1', "bogus"),
     ('[base]\nvmax = "900 mph"', "vmax"),
+    # regressions (acceptance check of issue 4): these used to crash, pass silently or
+    # give a message without the key
+    ('[solver]\nrtoll = 1e-6', r"\[solver\] 'rtoll'"),
+    ('[solver]\nrtol = 2.0', r"\[solver\].*rtol"),
+    ('[output]\npathh = "x.parquet"', r"\[output\] 'pathh'"),
+    ('[placement]\nazimut = "90 deg"', r"\[placement\] 'azimut'"),
+    ('[placement]\ndistance = "-1 ft"', r"\[placement\] distance"),
+    ('[random]\nn = 2\nyaw = { low = "0 deg", high = "9 deg", sigma = 3 }', r"\[random\] yaw.*sigma"),
+    ('[random]\nn = 2\nq0 = { mean = "0 rpm", std = "-1 rpm" }', r"\[random\] q0: std"),
+    ('[random]\nn = 2.5\nyaw = { low = "0 deg", high = "9 deg" }', r"\[random\] n"),
+    ('[random]\nn = 2\nyaw = { low = "0 deg", high = "9 deg", dist = "gauss" }', r"\[random\] yaw: dist"),
+    ('[base]\ndof = "six"', r"\[base\] dof"),
+    ('base = 3', r"\[base\]: expected a table"),
+    ('[base]\nr1 = "-0.1 mi"', r"\[base\] r1"),
+    ('[grid]\nz0 = ["10 ft", "10 mph"]', r"\[grid\] z0"),
 ])
 def test_spec_errors_name_the_key(tmp_path, body, match):
     with pytest.raises((SpecError, ValueError), match=match):
@@ -76,9 +92,42 @@ def test_cli_exit_codes(tmp_path, capsys):
     assert main(["sweep", str(bad), "-q"]) == 2
     assert "vmax" in capsys.readouterr().err
     assert main(["sweep", str(tmp_path / "missing.toml"), "-q"]) == 2
+    capsys.readouterr()
+    bad_solver = _spec(tmp_path, '[base]\nmissile = "pipe12"\n[solver]\nrtoll = 1e-6')
+    assert main(["sweep", str(bad_solver), "-q"]) == 2  # was an uncaught TypeError (exit 1)
+    err = capsys.readouterr().err
+    assert "rtoll" in err and len(err.strip().splitlines()) == 1
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
     assert exc.value.code == 0
+
+
+def _pool_workers(pid):
+    """Linux: the spawned pool workers among the children of ``pid`` ([] elsewhere)."""
+    from pathlib import Path
+
+    try:
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return []
+    out = []
+    for k in kids:
+        try:
+            if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes():
+                out.append(int(k))
+        except OSError:
+            pass
+    return out
+
+
+def _alive(pid):
+    from pathlib import Path
+
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
 
 
 def test_sweep_resume_after_kill(tmp_path):
@@ -99,8 +148,16 @@ def test_sweep_resume_after_kill(tmp_path):
     deadline = time.time() + 300
     while time.time() < deadline and not (parts.exists() and any(parts.glob("part-*.parquet"))):
         time.sleep(0.2)
+    workers = _pool_workers(proc.pid)
+    assert workers or not os.path.exists("/proc")  # default: one worker per core, 3 chunks
     proc.kill()  # SIGKILL
     proc.wait()
+    # regression: the pool's worker processes exit with their parent (they used to live on,
+    # ~0.7 GB each, after a kill -9)
+    deadline = time.time() + 30
+    while time.time() < deadline and any(_alive(p) for p in workers):
+        time.sleep(0.2)
+    assert not [p for p in workers if _alive(p)]
     done_before = len(list(parts.glob("part-*.parquet")))
     assert done_before >= 1
     subprocess.run(cmd + ["--resume"], check=True)

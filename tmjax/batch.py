@@ -31,6 +31,26 @@ def _simulate_chunk(cases, settings_kwargs, chunk_size):
     return simulate(cases, settings=SolverSettings(**settings_kwargs), chunk_size=chunk_size)
 
 
+def _exit_with_parent(parent_pid: int, interval: float = 1.0) -> None:
+    """Worker-process initializer: exit as soon as the parent process is gone.
+
+    A ``kill -9`` of ``tmjax sweep`` cannot run any clean-up, and the pool's workers
+    would otherwise live on (each with its JAX runtime, ~0.7 GB), finishing the chunks
+    already handed to them and then waiting forever. The parts they would write are not
+    needed: ``--resume`` reruns every chunk whose part is absent.
+    """
+    import threading
+    import time
+
+    def watch():
+        while True:
+            time.sleep(interval)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="tmjax-parent-watch", daemon=True).start()
+
+
 def _write_atomic(df: pd.DataFrame, path: Path) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     df.to_parquet(tmp, index=False)
@@ -101,7 +121,8 @@ def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=
     elif workers > 1:
         import multiprocessing as mp
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(_simulate_chunk, chunks[k], settings_kwargs, chunk_size): k for k in todo}
             for fut in as_completed(futures):
                 done(futures[fut], fut.result())

@@ -49,6 +49,7 @@ __all__ = ["SpecError", "load_spec", "expand_spec", "spec_hash"]
 
 _SECTIONS = {"name", "description", "base", "grid", "zip", "random", "placement", "solver", "output"}
 _PLACEMENT = ("azimuth", "distance")
+_DIST_KEYS = {"uniform": ("low", "high"), "normal": ("mean", "std")}
 
 
 class SpecError(ValueError):
@@ -59,7 +60,32 @@ def spec_hash(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+_OUTPUT_KEYS = ("path",)
+_TABLES = ("base", "grid", "zip", "random", "placement", "solver", "output")
+
+
+def _check_solver(solver: dict) -> None:
+    """[solver]: keys are :class:`tmjax.solve.SolverSettings` fields; values it accepts."""
+    import dataclasses
+
+    from .solve import SolverSettings
+
+    valid = sorted(f.name for f in dataclasses.fields(SolverSettings))
+    for key in solver:
+        if key not in valid:
+            raise SpecError(f"[solver] {key!r}: unknown setting; valid: {valid}")
+    try:
+        SolverSettings(**solver)
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"[solver]: {exc}") from None
+
+
 def load_spec(path) -> dict:
+    """Read and check the structure of a spec file (sections, [solver], [output]).
+
+    The cases themselves are checked by :func:`expand_spec`. Raises SpecError (the
+    message names the section and key).
+    """
     try:
         spec = tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -69,6 +95,18 @@ def load_spec(path) -> dict:
     unknown = set(spec) - _SECTIONS
     if unknown:
         raise SpecError(f"unknown key(s) {sorted(unknown)}; valid: {sorted(_SECTIONS)}")
+    for key in _TABLES:
+        if key in spec and not isinstance(spec[key], dict):
+            raise SpecError(f"[{key}]: expected a table ([{key}] section), got {spec[key]!r}")
+    for key in ("name", "description"):
+        if key in spec and not isinstance(spec[key], str):
+            raise SpecError(f"{key}: expected a string, got {spec[key]!r}")
+    for key in spec.get("output", {}):
+        if key not in _OUTPUT_KEYS:
+            raise SpecError(f"[output] {key!r}: unknown key; valid: {list(_OUTPUT_KEYS)}")
+    if "path" in spec.get("output", {}) and not isinstance(spec["output"]["path"], str):
+        raise SpecError("[output] path: expected a string")
+    _check_solver(spec.get("solver", {}))
     return spec
 
 
@@ -77,30 +115,41 @@ def _check_field(key, section):
         raise SpecError(f"[{section}] {key!r}: unknown case field; valid: {sorted(FIELD_BY_NAME) + list(_PLACEMENT)}")
 
 
-def _si(key, value, section):
-    if key == "azimuth":
-        return to_si(value, "angle", field=f"[{section}] azimuth")
-    if key == "distance":
-        return to_si(value, "length", field=f"[{section}] distance")
+def _si(key, value, section, *, check_range=True):
+    if key in _PLACEMENT:
+        try:
+            v = to_si(value, "angle" if key == "azimuth" else "length", field=f"[{section}] {key}")
+        except ValueError as exc:
+            raise SpecError(str(exc)) from None
+        if key == "distance" and not v >= 0:
+            raise SpecError(f"[{section}] distance: {value!r} must not be negative")
+        return v
     field = FIELD_BY_NAME[key]
     if field.kind == "string":
         return value
     if key == "dof":
+        if value not in (3, 6, "3", "6"):
+            raise SpecError(f"[{section}] dof: {value!r}; valid: [3, 6]")
         return int(value)
     try:
-        return to_si(value, field.kind, field=f"[{section}] {key}")
+        v = to_si(value, field.kind, field=f"[{section}] {key}")
     except ValueError as exc:
         raise SpecError(str(exc)) from None
+    low_bad = v <= field.lo if field.lo_open else v < field.lo
+    if check_range and (low_bad or v > field.hi or not np.isfinite(v)):  # tmjax.cases' rule, by section
+        bracket = "(" if field.lo_open else "["
+        raise SpecError(f"[{section}] {key}: {value!r} = {v:g} {field.unit} outside the allowed range "
+                        f"{bracket}{field.lo}, {field.hi}] {field.unit}")
+    return v
 
 
 def _random_part(rnd: dict) -> list[dict]:
-    try:
-        n = int(rnd["n"])
-    except (KeyError, ValueError, TypeError):
-        raise SpecError("[random] n: required positive integer") from None
-    if n <= 0:
-        raise SpecError("[random] n: must be positive")
-    seed = int(rnd.get("seed", 0))
+    n = rnd.get("n")
+    if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
+        raise SpecError(f"[random] n: required positive integer, got {n!r}")
+    seed = rnd.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SpecError(f"[random] seed: expected a non-negative integer, got {seed!r}")
     method = rnd.get("method", "uniform")
     if method not in ("uniform", "lhs"):
         raise SpecError(f"[random] method: {method!r}; valid: ['uniform', 'lhs']")
@@ -112,6 +161,11 @@ def _random_part(rnd: dict) -> list[dict]:
         if not isinstance(v, dict):
             raise SpecError(f"[random] {k}: expected a table like {{ low = ..., high = ... }}")
         dist = v.get("dist", "normal" if "mean" in v else "uniform")
+        if dist in _DIST_KEYS:
+            extra = set(v) - set(_DIST_KEYS[dist]) - {"dist"}
+            if extra:
+                raise SpecError(f"[random] {k}: unknown key(s) {sorted(extra)} for dist {dist!r}; "
+                                f"valid: {sorted(_DIST_KEYS[dist]) + ['dist']}")
         if dist == "uniform":
             if "low" not in v or "high" not in v:
                 raise SpecError(f"[random] {k}: uniform needs 'low' and 'high'")
@@ -126,7 +180,9 @@ def _random_part(rnd: dict) -> list[dict]:
         elif dist == "normal":
             if "mean" not in v or "std" not in v:
                 raise SpecError(f"[random] {k}: normal needs 'mean' and 'std'")
-            mean, std = _si(k, v["mean"], "random"), _si(k, v["std"], "random")
+            mean, std = _si(k, v["mean"], "random"), _si(k, v["std"], "random", check_range=False)
+            if not std > 0:
+                raise SpecError(f"[random] {k}: std must be positive")
             cols[k] = mean + std * rng.standard_normal(n)
         else:
             raise SpecError(f"[random] {k}: dist {dist!r}; valid: ['uniform', 'normal']")
@@ -160,10 +216,10 @@ def expand_spec(spec: dict) -> list[dict]:
         parts.append([{k: _si(k, zipped[k][i], "zip") for k in zipped} for i in range(n)])
     if "random" in spec:
         parts.append(_random_part(spec["random"]))
-    placement = {k: _si(k, v, "placement") for k, v in spec.get("placement", {}).items()}
-    for k in placement:
+    for k in spec.get("placement", {}):
         if k not in _PLACEMENT:
-            raise SpecError(f"[placement] {k!r}: valid keys {list(_PLACEMENT)}")
+            raise SpecError(f"[placement] {k!r}: unknown key; valid: {list(_PLACEMENT)}")
+    placement = {k: _si(k, v, "placement") for k, v in spec.get("placement", {}).items()}
     cases = []
     for combo in itertools.product(*parts) if parts else [()]:
         case = dict(base)
