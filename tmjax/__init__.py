@@ -15,6 +15,7 @@ from .cases import CaseError  # noqa: E402
 from .sensitivity import sensitivity  # noqa: E402
 from .solve import SolverSettings  # noqa: E402
 from .wind_field import Tornado, wind_velocity  # noqa: E402
+from .worst_case import grid_search, worst_case  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -22,6 +23,8 @@ __all__ = [
     "simulate",
     "trajectory",
     "sensitivity",
+    "worst_case",
+    "grid_search",
     "SolverSettings",
     "Tornado",
     "wind_velocity",

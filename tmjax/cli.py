@@ -1,4 +1,4 @@
-"""Command line: ``tmjax sweep | validate | plot`` (``tmjax COMMAND --help``).
+"""Command line: ``tmjax sweep | sensitivity | worst-case | validate | plot`` (``tmjax COMMAND --help``).
 
 Exit codes: 0 success; 2 bad input (one-line reason on stderr); 1 any other failure.
 """
@@ -27,7 +27,8 @@ def _cmd_sweep(args) -> int:
     result = run_sweep(
         cases, out, settings_kwargs=solver, chunk_size=args.chunk_size, workers=args.workers,
         resume=args.resume, scheduler=args.scheduler,
-        metadata={"spec": str(args.spec), "spec_sha256_16": spec_hash(args.spec)},
+        metadata={"spec": str(args.spec), "spec_name": spec.get("name", Path(args.spec).stem),
+                  "spec_sha256_16": spec_hash(args.spec)},
         progress=not args.quiet, fmt="csv" if args.csv else "parquet",
     )
     if args.histories:
@@ -53,6 +54,29 @@ def _cmd_sensitivity(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     (df.to_csv(out, index=False) if out.suffix == ".csv" else df.to_parquet(out, index=False))
     print(f"{len(df)} cases -> {out}")
+    return 0
+
+
+def _cmd_worst_case(args) -> int:
+    from .worst_case import grid_search, load_worst_case_spec, worst_case
+
+    spec = load_worst_case_spec(args.spec)  # validated before any compute
+    result = worst_case(spec, progress=not args.quiet)
+    out = Path(args.output or f"out/{Path(args.spec).stem}")
+    out.mkdir(parents=True, exist_ok=True)
+    result.history.to_csv(out / "history.csv", index=False)
+    result.starts.to_csv(out / "starts.csv", index=False)
+    result.sensitivities.to_csv(out / "sensitivities.csv", index=False)
+    result.outputs.to_csv(out / "best_case.csv", index=False)
+    print(f"worst case: {result.summary()}")
+    print(f"  best case, history, starts, sensitivities -> {out}/")
+    if args.grid:
+        df, best, n = grid_search(spec, progress=not args.quiet)
+        df.to_csv(out / "grid.csv", index=False)
+        verdict = "at least as bad" if result.best_value >= best["objective"] else "LESS bad"
+        print(f"  grid: best {spec.objective} = {best['objective']:.6g} {result.unit} over {n} trajectories; "
+              f"search: {result.best_value:.6g} with {result.trajectories} ({verdict}, "
+              f"{n / result.trajectories:.1f}x fewer trajectories)")
     return 0
 
 
@@ -87,28 +111,10 @@ def _cmd_plot(args) -> int:
         print(path)
         return 0
     if args.what == "sweep":
-        import pandas as pd
-
         if not args.input or not args.x or not args.y:
             raise ValueError("plot sweep: needs RESULTS, --x and --y")
-        df = pd.read_parquet(args.input) if args.input.endswith(".parquet") else pd.read_csv(args.input)
-        ys = args.y.split(",")
-        kwargs = {}
-        if args.report:
-            import tomllib
-
-            from .units import FOOT, MILE, MPH
-            from .validate import REPORT_DIR
-
-            figs = tomllib.loads((REPORT_DIR / "figures.toml").read_text())
-            if args.report not in figs:
-                raise ValueError(f"--report: {args.report!r}; valid: {sorted(figs)}")
-            fig = figs[args.report]
-            x_scale = {"mph": MPH, "mi": MILE, "deg": 1.0, "ft": FOOT}[fig["x_unit"]]
-            ref = {y: pts for y, pts in fig.get("points", {}).items() if y in ys}
-            kwargs = dict(reference=ref, x_scale=x_scale, x_unit=fig["x_unit"], y_scale=FOOT, y_unit="ft, ft/s")
-            df = df[df["missile"] == "pipe12"] if "missile" in df else df
-        path = plots.sweep_figure(df, args.x, ys, Path(args.output) / f"sweep_{args.x}.png", **kwargs)
+        path = plots.sweep_file_figure(args.input, args.x, args.y.split(","), args.output,
+                                       reference=args.reference or args.report or "auto", series=args.by)
         print(path)
         return 0
     raise ValueError(f"plot: unknown figure {args.what!r}")
@@ -141,6 +147,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wrt", default="vmax,utc,r1", help="comma-separated parameters (case fields, azimuth)")
     p.set_defaults(func=_cmd_sensitivity)
 
+    p = sub.add_parser("worst-case", help="maximise an output over bounded variables (multi-start BFGS)")
+    p.add_argument("spec", help="worst-case spec file (TOML, see tmjax/worst_case.py)")
+    p.add_argument("-o", "--output", help="output directory (default out/<spec>/)")
+    p.add_argument("--grid", action="store_true",
+                   help="also evaluate the spec's [grid] by brute force and compare (counts trajectories)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_worst_case)
+
     p = sub.add_parser("validate", help="reproduce the report's Tables 4-2..4-6, 4-11")
     p.add_argument("-o", "--output", default="validation", help="output directory (default validation/)")
     p.add_argument("--tables", help="comma-separated subset, e.g. 4-3,4-11")
@@ -153,7 +167,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x", help="x column (plot sweep)")
     p.add_argument("--y", help="comma-separated y columns (plot sweep)")
     p.add_argument("--formulation", default="jpl1978", help="car-sample formulation (default jpl1978)")
-    p.add_argument("--report", help="overlay the report's stated points (fig-4-2, fig-4-3, fig-4-4)")
+    p.add_argument("--reference", help="plot sweep: overlay the report's stated values of this figure "
+                   "(fig_4-2 .. fig_4-6, tmjax/data/report_figures.toml) or 'none'; default: the "
+                   "figure whose spec produced RESULTS")
+    p.add_argument("--report", help=argparse.SUPPRESS)  # old spelling of --reference
+    p.add_argument("--by", help="plot sweep: column whose values are separate curves (default: the "
+                   "figure's series, else missile when it varies)")
     p.set_defaults(func=_cmd_plot)
     return parser
 

@@ -1,0 +1,69 @@
+"""tmjax.worst_case: bounded multi-start ascent vs a brute-force grid (tier: regression).
+
+CI-sized: a 3-DOF pipe (cheap to compile) over release height and storm-centre azimuth.
+The full 6-DOF demonstrations (12-in pipe, car) are `tmjax worst-case SPEC --grid` runs
+recorded in validation/worst_case/.
+"""
+
+import numpy as np
+import pytest
+
+from tmjax.sweep import SpecError
+from tmjax.worst_case import grid_search, worst_case, worst_case_spec
+
+RAW = {
+    "objective": "range",
+    "base": {"missile": "pipe12", "dof": 3, "flight_parameter": 0.004},
+    "placement": {"distance": "0.0999 mi"},
+    "bounds": {"z0": ["10 ft", "100 ft"], "azimuth": ["0 deg", "360 deg"]},
+    "search": {"starts": 4, "max_iterations": 12, "seed": 3, "screen": 8},
+    "grid": {"z0": 10, "azimuth": 36},
+}
+
+
+def test_search_beats_the_grid_with_fewer_trajectories_and_is_reproducible():
+    spec = worst_case_spec(RAW)
+    result = worst_case(spec)
+    grid, best, n_grid = grid_search(spec)
+    assert n_grid == 360
+    assert result.best_value >= best["objective"] - 1e-6 * abs(best["objective"])
+    assert result.trajectories * 5 <= n_grid
+    # bounds respected by every accepted point of every start
+    lo, hi = spec.bounds["z0"]
+    assert result.history["x_z0"].between(lo, hi).all()
+    assert result.history["x_azimuth"].between(0.0, 360.0).all()
+    # the best so far never decreases; the answer is the last best
+    assert np.all(np.diff(result.history["best"].to_numpy()) >= 0)
+    # at an interior optimum in azimuth the slope vanishes; z0 sits on its upper bound
+    assert result.best_case["z0"] == pytest.approx(hi, rel=1e-6)
+    assert abs(result.sensitivities["d_range_d_azimuth"].iloc[0]) < 1e-3
+    assert result.sensitivities["d_range_d_z0"].iloc[0] > 0
+    again = worst_case(spec)
+    assert again.best_value == result.best_value
+    assert again.trajectories == result.trajectories
+
+
+def test_kinetic_energy_objective_uses_the_missile_mass():
+    from tmjax.missiles import nominal_mass
+
+    raw = {**RAW, "objective": "impact_kinetic_energy", "search": {"starts": 4, "max_iterations": 3}}
+    result = worst_case(worst_case_spec(raw))
+    v = result.outputs["impact_speed"].iloc[0]
+    assert result.best_value == pytest.approx(0.5 * nominal_mass("pipe12") * v**2, rel=1e-12)
+    assert result.unit == "J"
+
+
+@pytest.mark.parametrize("change, key", [
+    ({"objective": "fun"}, "objective"),
+    ({"bounds": {"warp": [0, 1]}}, "warp"),
+    ({"bounds": {"z0": ["100 ft", "10 ft"]}}, "z0"),
+    ({"bounds": {"vmax": ["100 mph", "900 mph"]}}, "vmax"),
+    ({"bounds": {"z0": ["10 ft"]}}, "z0"),
+    ({"search": {"starts": 0}}, "starts"),
+    ({"search": {"sideways": 1}}, "sideways"),
+    ({"grid": {"pitch": 3}}, "pitch"),
+    ({"colour": "red"}, "colour"),
+])
+def test_bad_specs_name_the_key(change, key):
+    with pytest.raises(SpecError, match=key):
+        worst_case_spec({**RAW, **change})
