@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import tmjax
-from tmjax.sensitivity import sensitivity
+from tmjax.sensitivity import finite_differences, sensitivity
 from tmjax.solve import MaxKind, SolverSettings, Status, integrate
 
 # dtmin: at 1e-12 the error controller crosses the jump of w at r = r1 only with steps ~1e-12 s
@@ -27,43 +27,22 @@ def _full(case):
     return tmjax.cases.normalise_cases([case]).iloc[0].to_dict()
 
 
-def _placed(case, az_deg, d):
-    a = np.radians(az_deg)
-    return {**case, "xtc0": -d * np.sin(a), "ytc0": d * np.cos(a)}
-
-
-def _perturbed(case, param, h):
-    """The case with parameter ``param`` moved by h (derived placement parameters included)."""
-    if param in ("azimuth", "distance"):
-        d = np.hypot(case["xtc0"], case["ytc0"])
-        az = np.degrees(np.arctan2(-case["xtc0"], case["ytc0"]))
-        return _placed(case, az + h, d) if param == "azimuth" else _placed(case, az, d + h)
-    return {**case, param: case[param] + h}
-
-
-def _step(case, param):
-    if param == "azimuth":
-        return 1e-3  # deg
-    if param == "distance":
-        return 1e-4 * np.hypot(case["xtc0"], case["ytc0"])
-    scale = abs(case[param]) if case[param] != 0 else 1.0
-    return (1e-3 if param in ("yaw", "pitch", "roll") else 1e-4) * scale
-
-
 def _central_differences(cases, wrt, outputs):
-    """{(case index, output, param): central difference}, every perturbation in one batch."""
-    runs, keys = [], []
-    for i, case in enumerate(map(_full, cases)):
-        for w in wrt:
-            h = _step(case, w)
-            runs += [_perturbed(case, w, h), _perturbed(case, w, -h)]
-            keys.append((i, w, h))
-    df = tmjax.simulate(runs, settings=FD_SETTINGS)
-    assert (df["status"] == "ok").all()
+    """{(case, output, param): (FD at h = 1e-4 |p|, FD at h = 1e-5 |p|)}.
+
+    Two steps because neither is right everywhere: at 1e-4 the truncation error of
+    attitude derivatives reaches 2e-4 (6-DOF pipe yaw), at 1e-5 the solver's noise across
+    the jump of w at r = r1 (~1e-9 m/s at rtol 1e-12) reaches 2e-4 on r1 derivatives. The
+    comparison takes the closer one: the spread of the two is the reference's own error.
+    """
     out = {}
-    for k, (i, w, h) in enumerate(keys):
-        for o in outputs:
-            out[(i, o, w)] = (df[o].iloc[2 * k] - df[o].iloc[2 * k + 1]) / (2 * h)
+    for rel in (1e-4, 1e-5):
+        fd = finite_differences(cases, outputs=outputs, wrt=wrt, settings=FD_SETTINGS, relative_step=rel)
+        assert (fd["status"] == "ok").all()
+        for i in range(len(cases)):
+            for o in outputs:
+                for w in wrt:
+                    out.setdefault((i, o, w), []).append(fd[f"d_{o}_d_{w}"].iloc[i])
     return out
 
 
@@ -77,9 +56,12 @@ def _compare(df, fd, cases, wrt, outputs, rel):
                 if np.isnan(ad):
                     assert o in df["derivative_status"].iloc[i], (i, o, w)
                     continue
-                ref = fd[(i, o, w)]
+                refs = fd[(i, o, w)]
+                ref = min(refs, key=lambda r: abs(ad - r))
                 # floor: a derivative whose effect over the parameter's scale is < 1e-6 of y
                 floor = 1e-6 * abs(df[o].iloc[i]) / max(abs(_full(cases[i]).get(w, 1.0)), 1.0)
+                # the two references must agree with each other to 1e-3 (else neither is one)
+                assert abs(refs[0] - refs[1]) <= 1e-3 * max(abs(ref), floor), (i, o, w, refs)
                 err = abs(ad - ref) / max(abs(ref), floor)
                 worst = max(worst, err)
                 compared += 1
@@ -114,14 +96,15 @@ def test_3dof_every_pair_with_saltation_at_r1():
 def test_reverse_mode_agrees_with_forward_on_a_smooth_case():
     case = {**THREE_DOF, "xtc0": 0.0, "ytc0": 60.0}  # stays inside the core
     kw = dict(outputs=("range", "impact_time"), wrt=("vmax", "utc", "z0"))
-    fwd = sensitivity([case], **kw)
+    fwd = sensitivity([case], outputs=kw["outputs"], wrt=THREE_DOF_WRT)  # same program as above
     rev = sensitivity([case], mode="reverse", **kw)
     for c in ("d_range_d_vmax", "d_range_d_utc", "d_impact_time_d_z0"):
         assert rev[c].iloc[0] == pytest.approx(fwd[c].iloc[0], rel=1e-4)
 
 
 def test_grazing_impact_is_reported_not_differentiated():
-    df = sensitivity([THREE_DOF], outputs=("range", "max_height"), wrt=("vmax",), grazing_angle_deg=89.9)
+    # the thresholds are applied on the host: the same compiled program as above
+    df = sensitivity([THREE_DOF], outputs=("range", "max_height"), wrt=THREE_DOF_WRT, grazing_angle_deg=89.9)
     assert np.isnan(df["d_range_d_vmax"].iloc[0])
     assert "range: grazing" in df["derivative_status"].iloc[0]
     assert np.isfinite(df["d_max_height_d_vmax"].iloc[0])  # an interior maximum is unaffected

@@ -55,7 +55,7 @@ from .api import OUTPUT_COLUMNS, _case_outputs, _monitors, build_model, padded_b
 from .cases import NUMERIC_FIELDS, normalise_cases
 from .solve import STATUS_NAMES, MaxKind, SolverSettings, Status, integrate
 
-__all__ = ["sensitivity", "DERIVED_PARAMETERS", "SENSITIVITY_OUTPUTS", "case_sensitivities"]
+__all__ = ["sensitivity", "finite_differences", "derivative_flags", "DERIVED_PARAMETERS", "SENSITIVITY_OUTPUTS", "case_sensitivities"]
 
 #: Parameters that are not case columns but functions of them.
 DERIVED_PARAMETERS = {
@@ -145,13 +145,14 @@ def _error_norm(weight):
 
 
 def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt: tuple,
-                       tie_tolerance: float = 1e-4, grazing_angle_deg: float = 1.0,
                        impact_time_tolerance: float = 1e-8, tangent_tolerance: float = 1e-7):
     """Outputs and their derivatives for one case (traceable; vmapped by :func:`sensitivity`).
 
-    Returns (values, derivatives, flags, status): dicts over :data:`SENSITIVITY_OUTPUTS`
-    of scalars, of (len(wrt),) derivatives in SI per unit of each parameter, and of
-    integer non-differentiability flags; and the trajectory status.
+    Returns (values, derivs, diagnostics, status, steps): dicts over
+    :data:`SENSITIVITY_OUTPUTS` of scalars and of (len(wrt),) derivatives in SI per unit
+    of each parameter; the inputs of :func:`derivative_flags` (kinds of the maxima, their
+    relative gap to the next separate peak, the sine of the impact angle); the trajectory
+    status and its accepted steps.
     """
     n = len(wrt)
     directions, scales = _directions(params, wrt)
@@ -291,7 +292,7 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
     def model_monitors(t, y, m):
         return _monitors(m)[0](t, y)
 
-    values, derivs, flags = {}, {}, {}
+    values, derivs = {}, {}
     for idx, name in enumerate(_MAXIMA):
         y_k = jax.tree.map(lambda x: x[idx], sol.state_at_max[0])
         dy_k = jax.tree.map(lambda x: x[idx], sol.state_at_max[1])
@@ -301,9 +302,6 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         _, d_end = tangent_map(lambda yy, mm: model_monitors(t_final, impact_map(yy, mm)[0], mm)[idx], y_k, dy_k)
         values[name] = sol.maxima[idx]
         derivs[name] = jnp.where(kind == MaxKind.END, d_end, d_interior)
-        gap = (sol.maxima[idx] - sol.second_peak[idx]) / jnp.maximum(jnp.abs(sol.maxima[idx]), 1e-300)
-        flags[name] = (jnp.where(kind == MaxKind.SAMPLE, _FLAG_CORNER, 0)
-                       | jnp.where(gap < tie_tolerance, _FLAG_TIE, 0))
 
     # height at the maximum speed: its time moves with the parameters
     y_s = jax.tree.map(lambda x: x[0], sol.state_at_max[0])
@@ -322,18 +320,41 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
     values["height_at_max_speed"] = sol.at_max[0, 0]
     derivs["height_at_max_speed"] = jnp.where(
         kind_s == MaxKind.END, 0.0, jnp.where(kind_s == MaxKind.START, d_z, d_z + z_rate * dt_max))
-    flags["height_at_max_speed"] = flags["max_speed"]
 
-    v_imp = impact_values[1]
-    grazing = jnp.abs(impact_values[3]) < jnp.sin(jnp.deg2rad(grazing_angle_deg)) * v_imp
     for idx, name in enumerate(_IMPACT):
         values[name] = impact_values[idx]
         derivs[name] = impact_derivs[:, idx]
-        flags[name] = jnp.where(grazing, _FLAG_GRAZING, 0)
-    for name in ("max_speed", "max_horizontal_speed", "max_range"):
-        flags[name] = flags[name] | jnp.where(sol.max_kind[_MAXIMA.index(name)] == MaxKind.END, flags["range"], 0)
     derivs = {k: v / scales for k, v in derivs.items()}
-    return values, derivs, flags, sol.status, sol.accepted
+    diagnostics = dict(
+        max_kind=sol.max_kind,
+        gap=(sol.maxima - sol.second_peak) / jnp.maximum(jnp.abs(sol.maxima), 1e-300),
+        impact_sine=jnp.abs(impact_values[3]) / jnp.maximum(impact_values[1], 1e-300),
+    )
+    return values, derivs, diagnostics, sol.status, sol.accepted
+
+
+def derivative_flags(diagnostics, tie_tolerance: float = 1e-4, grazing_angle_deg: float = 1.0) -> dict:
+    """Non-differentiability flags per output from :func:`case_sensitivities`' diagnostics.
+
+    NumPy arrays, batched along a leading axis or not. A maximum is a ``corner`` if it
+    lies where the step was cut at a discontinuity (MaxKind.SAMPLE), a ``tie`` if another
+    separate peak is within ``tie_tolerance`` (relative); impact outputs, and speed/range
+    maxima at the impact, are ``grazing`` below ``grazing_angle_deg``. Computed on the
+    host, so that changing a threshold does not recompile.
+    """
+    kind = np.asarray(diagnostics["max_kind"])
+    gap = np.asarray(diagnostics["gap"])
+    grazing = np.asarray(diagnostics["impact_sine"]) < np.sin(np.radians(grazing_angle_deg))
+    flags = {}
+    for idx, name in enumerate(_MAXIMA):
+        at_impact = (kind[..., idx] == MaxKind.END) & grazing & (name != "max_height")
+        flags[name] = (np.where(kind[..., idx] == MaxKind.SAMPLE, _FLAG_CORNER, 0)
+                       | np.where(gap[..., idx] < tie_tolerance, _FLAG_TIE, 0)
+                       | np.where(at_impact, _FLAG_GRAZING, 0))
+    flags["height_at_max_speed"] = flags["max_speed"] & (_FLAG_CORNER | _FLAG_TIE)
+    for name in _IMPACT:
+        flags[name] = np.where(grazing, _FLAG_GRAZING, 0)
+    return flags
 
 
 @lru_cache(maxsize=32)
@@ -371,9 +392,12 @@ def _compiled_reverse(group_items, settings, outputs, wrt):
             else:
                 per.append(jac[w])
         derivs = jnp.stack(per, axis=-1)  # (outputs, n)
+        # reverse mode differentiates the discrete solver: no flag checks (module docstring)
+        n_max = len(_MAXIMA)
+        diagnostics = dict(max_kind=jnp.full(n_max, MaxKind.VERTEX), gap=jnp.full(n_max, jnp.inf),
+                           impact_sine=jnp.asarray(1.0))
         return ({k: vals[i] for i, k in enumerate(outputs)},
-                {k: derivs[i] for i, k in enumerate(outputs)},
-                {k: jnp.asarray(0) for k in outputs}, status, steps)
+                {k: derivs[i] for i, k in enumerate(outputs)}, diagnostics, status, steps)
 
     return jax.jit(jax.vmap(one))
 
@@ -440,13 +464,13 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
     for group, target, batch, m in padded_batches(frame, chunk_size):
         key = tuple(sorted(group.items()))
         if mode == "forward":
-            options = (("tie_tolerance", float(tie_tolerance)), ("grazing_angle_deg", float(grazing_angle_deg)),
-                       ("tangent_tolerance", float(tangent_tolerance)),
+            options = (("tangent_tolerance", float(tangent_tolerance)),
                        ("impact_time_tolerance", float(impact_time_tolerance)))
             fn = _compiled_forward(key, settings, wrt, options)
         else:
             fn = _compiled_reverse(key, settings, outputs, wrt)
-        vals, ders, flg, st, nsteps = jax.device_get(fn(batch))
+        vals, ders, diag, st, nsteps = jax.device_get(fn(batch))
+        flg = derivative_flags(diag, tie_tolerance, grazing_angle_deg)
         status[target] = np.asarray(st)[:m]
         steps[target] = np.asarray(nsteps)[:m]
         for o in outputs:
@@ -489,3 +513,58 @@ def _unit(field):
     from .cases import FIELD_BY_NAME
 
     return FIELD_BY_NAME[field].unit
+
+
+def _perturbed(case: dict, param: str, h: float) -> dict:
+    """The case with ``param`` moved by h (derived placement parameters included)."""
+    if param in DERIVED_PARAMETERS:
+        d = float(np.hypot(case["xtc0"], case["ytc0"]))
+        az = float(np.degrees(np.arctan2(-case["xtc0"], case["ytc0"])))
+        az, d = (az + h, d) if param == "azimuth" else (az, d + h)
+        return {**case, "xtc0": -d * np.sin(np.radians(az)), "ytc0": d * np.cos(np.radians(az))}
+    return {**case, param: case[param] + h}
+
+
+def _fd_step(case: dict, param: str, relative: float) -> float:
+    if param == "azimuth":
+        return 100.0 * relative  # deg
+    if param == "distance":
+        return relative * float(np.hypot(case["xtc0"], case["ytc0"]))
+    return relative * (abs(case[param]) if case[param] != 0 else 1.0)
+
+
+def finite_differences(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0"), *,
+                       settings: SolverSettings | None = None, relative_step: float = 1e-5,
+                       chunk_size: int = 64) -> pd.DataFrame:
+    """Central finite differences of :func:`tmjax.simulate` (a reference for :func:`sensitivity`).
+
+    Step h = relative_step x |p| (relative_step where p = 0; 100 x relative_step degrees
+    for the azimuth). At 1e-5 the truncation error is < 1e-5 relative on the 6-DOF pipe
+    (measured: a yaw derivative moves by 2e-4 from h = 1e-4 |p| to 1e-5 |p|, and by 2e-5
+    from 1e-5 to 1e-6). Default settings rtol = atol = 1e-12 with dtmin 1e-15 (the error
+    controller crosses the jump of w at r = r1 only with steps ~1e-12 s), so that the
+    quotients' solver noise (~1e-11 / relative_step) stays ~1e-6. Every perturbation runs
+    in one batch. Returns one row per case with ``d_<output>_d_<param>``
+    (NaN where either perturbed run failed) and ``status`` ("ok" if all runs succeeded).
+    """
+    from .api import simulate
+
+    settings = settings or SolverSettings(rtol=1e-12, atol=1e-12, dtmin=1e-15)
+    frame = normalise_cases(cases)
+    runs, steps = [], []
+    for _, row in frame.iterrows():
+        case = row.to_dict()
+        for w in wrt:
+            h = _fd_step(case, w, relative_step)
+            runs += [_perturbed(case, w, h), _perturbed(case, w, -h)]
+            steps.append(h)
+    df = simulate(runs, settings=settings, chunk_size=chunk_size)
+    out = frame.copy()
+    ok = (df["status"].to_numpy() == "ok").reshape(len(frame), len(wrt), 2).all(axis=2)
+    for o in outputs:
+        v = df[o].to_numpy(float).reshape(len(frame), len(wrt), 2)
+        d = (v[:, :, 0] - v[:, :, 1]) / (2.0 * np.asarray(steps).reshape(len(frame), len(wrt)))
+        for j, w in enumerate(wrt):
+            out[f"d_{o}_d_{w}"] = np.where(ok[:, j], d[:, j], np.nan)
+    out["status"] = np.where(ok.all(axis=1), "ok", "failed")
+    return out
