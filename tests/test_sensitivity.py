@@ -33,7 +33,8 @@ def _central_differences(cases, wrt, outputs):
     Two steps because neither is right everywhere: at 1e-4 the truncation error of
     attitude derivatives reaches 2e-4 (6-DOF pipe yaw), at 1e-5 the solver's noise across
     the jump of w at r = r1 (~1e-9 m/s at rtol 1e-12) reaches 2e-4 on r1 derivatives. The
-    comparison takes the closer one: the spread of the two is the reference's own error.
+    comparison measures the distance to the interval between them: their spread is the
+    reference's own error, and they must agree with each other to 1e-3.
     """
     out = {}
     for rel in (1e-4, 1e-5):
@@ -57,7 +58,9 @@ def _compare(df, fd, cases, wrt, outputs, rel):
                     assert o in df["derivative_status"].iloc[i], (i, o, w)
                     continue
                 refs = fd[(i, o, w)]
-                ref = min(refs, key=lambda r: abs(ad - r))
+                # distance to the interval spanned by the two references (their spread is
+                # the reference's own uncertainty)
+                ref = min(max(ad, min(refs)), max(refs))
                 # floor: a derivative whose effect over the parameter's scale is < 1e-6 of y
                 floor = 1e-6 * abs(df[o].iloc[i]) / max(abs(_full(cases[i]).get(w, 1.0)), 1.0)
                 # the two references must agree with each other to 1e-3 (else neither is one)
@@ -72,10 +75,10 @@ def _compare(df, fd, cases, wrt, outputs, rel):
 def test_3dof_every_pair_with_saltation_at_r1():
     """3-DOF point mass released inside r1 that leaves the core: the tangents jump at r = r1."""
     cases = [THREE_DOF, {**THREE_DOF, "z0": 20.0, "u0": 10.0, "vmax": 80.0}]
-    # max_speed is left out here: on the first case its derivative wrt r1 differs from the
-    # finite difference by 3.9e-3 (open, README "Known limitations"); wrt the other
-    # parameters, and on cases without a core crossing, it agrees to < 1e-4
-    outputs = ("range", "impact_speed", "impact_time", "max_height", "max_range")
+    # height_at_max_speed is not compared: simulate locates the maximiser by a parabola
+    # through interpolant samples (~1e-6 s), so finite differences of the height there
+    # scatter by percents between step sizes; there is no reference at 1e-4
+    outputs = ("range", "impact_speed", "impact_time", "max_speed", "max_height", "max_range")
     for case in cases:  # the trajectory does cross the core radius (the saltation is exercised)
         hist = tmjax.trajectory(case, n=400)
         r = np.hypot(hist["x"] - case["xtc0"] - case["utc"] * hist["t"], hist["y"] - case["ytc0"])

@@ -30,8 +30,8 @@ def test_search_beats_the_grid_with_fewer_trajectories_and_is_reproducible():
     assert result.trajectories * 5 <= n_grid
     # bounds respected by every accepted point of every start
     lo, hi = spec.bounds["z0"]
-    assert result.history["x_z0"].between(lo, hi).all()
-    assert result.history["x_azimuth"].between(0.0, 360.0).all()
+    assert result.history["var_z0"].between(lo, hi).all()
+    assert result.history["var_azimuth"].between(0.0, 360.0).all()
     # the best so far never decreases; the answer is the last best
     assert np.all(np.diff(result.history["best"].to_numpy()) >= 0)
     # at an interior optimum in azimuth the slope vanishes; z0 sits on its upper bound

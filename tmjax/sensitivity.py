@@ -293,12 +293,26 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         return _monitors(m)[0](t, y)
 
     values, derivs = {}, {}
+    def monitor_rate(t, y, m, idx):
+        """d monitor_idx / dt along the flow."""
+        return jax.jvp(lambda tt, yy: model_monitors(tt, yy, m)[idx], (t, y), (jnp.ones_like(t), field(t, y, m)))[1]
+
     for idx, name in enumerate(_MAXIMA):
         y_k = jax.tree.map(lambda x: x[idx], sol.state_at_max[0])
         dy_k = jax.tree.map(lambda x: x[idx], sol.state_at_max[1])
         t_k = sol.argmax_time[idx]
         kind = sol.max_kind[idx]
         _, d_interior = tangent_map(lambda yy, mm: model_monitors(t_k, yy, mm)[idx], y_k, dy_k)
+        # The vertex t_k is the interpolant's (parabolic refinement), off the true maximiser
+        # t* by dt = -rate / rate_rate; the envelope derivative at t* is d_interior + (d
+        # rate / dp) (t* - t_k) to first order (measured: 3e-3 relative on a near-ground
+        # maximum of a 3-DOF case without it).
+        rate = monitor_rate(t_k, y_k, model, idx)
+        _, d_rate_k = tangent_map(lambda yy, mm: monitor_rate(t_k, yy, mm, idx), y_k, dy_k)
+        _, rate_rate_k = jax.jvp(lambda tt, yy: monitor_rate(tt, yy, model, idx), (t_k, y_k),
+                                 (jnp.ones_like(t_k), field(t_k, y_k, model)))
+        shift = -rate / jnp.where(rate_rate_k < 0.0, rate_rate_k, -jnp.inf)
+        d_interior = jnp.where(kind == MaxKind.VERTEX, d_interior + d_rate_k * shift, d_interior)
         _, d_end = tangent_map(lambda yy, mm: model_monitors(t_final, impact_map(yy, mm)[0], mm)[idx], y_k, dy_k)
         values[name] = sol.maxima[idx]
         derivs[name] = jnp.where(kind == MaxKind.END, d_end, d_interior)

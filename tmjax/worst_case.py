@@ -440,7 +440,7 @@ def worst_case(spec, *, progress: bool = False) -> WorstCaseResult:
         for s in range(spec.starts):
             history.append(dict(iteration=it, start=s, value=float(obj[s]) if ok[s] else np.nan,
                                 converged=bool(done[s]), best=best[0], trajectories=trajectories,
-                                **{f"x_{k}": float(accepted_x[s, j]) for j, k in enumerate(names)}))
+                                **{f"var_{k}": float(accepted_x[s, j]) for j, k in enumerate(names)}))
         done = done | np.asarray(terminate(u, state))
         if bar is not None:
             bar.update(1)
@@ -517,7 +517,7 @@ def grid_search(spec, points: dict | None = None, *, chunk_size: int = 64, progr
     df = simulate(cases, settings=spec.final_settings, chunk_size=chunk_size, progress=progress or None)
     df["objective"] = _objective_values(spec, df, cases)
     for j, k in enumerate(spec.variables):
-        df[f"x_{k}"] = [c[j] for c in combos]
+        df[f"var_{k}"] = [c[j] for c in combos]
     i = int(np.nanargmax(df["objective"].to_numpy()))
     return df, df.iloc[i].to_dict(), len(cases)
 
