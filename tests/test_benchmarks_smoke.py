@@ -14,3 +14,17 @@ def test_workers_benchmark_smoke():
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "workers.py"), "--smoke"],
                          capture_output=True, text=True, check=True, timeout=900)
     assert "identical results: True" in out.stdout
+
+
+@pytest.mark.slow
+def test_throughput_benchmark_smoke(tmp_path):
+    """benchmarks/throughput.py --smoke: every measurement runs (tiny N) and both tables are written."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "throughput.py"), "--smoke", "--out", str(tmp_path)],
+                         capture_output=True, text=True, check=True, timeout=900)
+    md = (tmp_path / "throughput.md").read_text()
+    for heading in ("trajectories per second", "accuracy against tmjax", "Compile time", "Peak memory", "Targets"):
+        assert heading in md, heading
+    assert "Cases not ending in an impact: {'tmjax': 0, 'numba': 0, 'scipy': 0}" in md
+    csv = (tmp_path / "throughput.csv").read_text().splitlines()
+    assert csv[0] == "section,missile,contender,n,metric,value" and len(csv) > 20
+    assert md.strip() in out.stdout

@@ -333,10 +333,7 @@ def integrate(
 
         v_vertex, c_vertex, y_vertex = jax.vmap(monitor_at)(t_vertex, kk)
         t_sample = jax.lax.stop_gradient(ts[best])
-        # the best samples themselves: already evaluated (ys, mon_raw)
-        y_sample = jax.tree.map(lambda x: x[best], ys)
-        v_sample = mon_raw[best, kk]
-        c_sample = jax.vmap(companions)(t_sample, y_sample)
+        v_sample, c_sample, y_sample = jax.vmap(monitor_at)(t_sample, kk)
         v_sample = jnp.where(valid[best], v_sample, -jnp.inf)
         v_vertex = jnp.where(jnp.isfinite(v_vertex) & vertex_inside, v_vertex, -jnp.inf)
         use_vertex = v_vertex > v_sample

@@ -1,0 +1,557 @@
+"""Throughput and accuracy: tmjax against SciPy and numba baselines with the same physics.
+
+Cases: the 12-in pipe base case (report Section IV-B4) with random attitude and rates
+(``benchmarks.workers.cases``) and the car with random attitude. The baselines
+(``benchmarks/baselines.py``) integrate the same right-hand side (tested equal to
+``SixDof.vector_field`` to 1e-12): SciPy ``solve_ivp`` (RK45, un-jitted NumPy rhs) and
+an ``@njit`` Tsit5 with tmjax's step-size control, one thread and ``prange`` threads.
+
+Measured in one run, on the same cases (prefixes of one seeded list) wherever N allows:
+trajectories/s of tmjax ``simulate`` (chunk sizes, warm: compile excluded), SciPy
+(on min(N, --scipy-n) cases; its rate does not depend on N), numba, tmjax one case at a
+time; cold and warm compile times (subprocesses, empty / reused ``TMJAX_CACHE_DIR``);
+peak RSS vs N (one subprocess per N); accuracy against tmjax at rtol = atol = 1e-12
+(cross-checked by numba and SciPy DOP853 at 1e-12); accepted steps.
+
+    python benchmarks/throughput.py                    # N = 1, 64, 1024, 4096, 16384
+    python benchmarks/throughput.py --smoke            # tiny N, pipe only (CI), ~1.5 min
+    python benchmarks/throughput.py --n 1,64,1024 --rtol 1e-8 --out /tmp/bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks.workers import cases as pipe_cases  # noqa: E402
+
+OUTPUTS = ("max_speed", "range")
+
+
+def car_cases(n, seed=1):
+    """The car (defaults: the pipe's base-case tornado and release) with random attitude."""
+    rng = np.random.default_rng(seed)
+    return [dict(missile="car", yaw=float(rng.uniform(0, 360)), pitch=float(rng.uniform(-80, 80)),
+                 roll=float(rng.uniform(0, 360))) for _ in range(n)]
+
+
+CASES = {"pipe12": pipe_cases, "car": car_cases}
+
+
+#: CPU seconds (this process, all threads) of the fastest repetition of the last _timed call
+LAST_CPU = [float("nan")]
+
+
+def _timed(fn, min_time=1.0, max_reps=5):
+    """(best wall time of fn(), last result), repeating short calls up to min_time.
+
+    The best of the repetitions is the least disturbed by other load on the machine. The
+    CPU time of this process (all its threads) is kept in ``LAST_CPU``: on a shared machine
+    it is the fairer measure of single-thread work, since waiting for a core is not counted.
+    """
+    times, cpus, out = [], [], None
+    while True:
+        t, c = time.perf_counter(), time.process_time()
+        out = fn()
+        times.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+        if sum(times) >= min_time or len(times) >= max_reps:
+            LAST_CPU[0] = float(np.min(cpus))
+            return float(np.min(times)), out
+
+
+# ---------------------------------------------------------------------------------------
+# subprocess children
+# ---------------------------------------------------------------------------------------
+
+
+def _child(a):
+    import tmjax
+
+    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.rtol)
+    cs = CASES[a.missile](a.child_n)
+    if a.child == "compile":
+        import jax
+
+        from tmjax.api import _case_outputs, padded_batches
+        from tmjax.cases import normalise_cases
+
+        t = time.perf_counter()
+        tmjax.simulate(cs, settings=settings, chunk_size=a.child_chunk)
+        first = time.perf_counter() - t
+        steady, _ = _timed(lambda: tmjax.simulate(cs, settings=settings, chunk_size=a.child_chunk))
+        # the Python side of the first call: tracing and lowering the same program (a fresh jit)
+        group, _, batch, _ = next(padded_batches(normalise_cases(cs), a.child_chunk))
+        t = time.perf_counter()
+        jax.jit(jax.vmap(lambda p: _case_outputs(p, group, settings))).lower(batch)
+        lower = time.perf_counter() - t
+        print(json.dumps(dict(first=first, steady=steady, trace_lower=lower)))
+    elif a.child == "memory":
+        tmjax.simulate(cs[: a.child_chunk], settings=settings, chunk_size=a.child_chunk)
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        t = time.perf_counter()
+        tmjax.simulate(cs, settings=settings, chunk_size=a.child_chunk)
+        dt = time.perf_counter() - t
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        print(json.dumps(dict(before_mb=before / 1024, peak_mb=peak / 1024, seconds=dt)))
+    elif a.child == "numba-compile":
+        t = time.perf_counter()
+        from benchmarks import baselines as bl
+
+        params, Y0, t_max = bl.initial_states(cs)
+        prep = time.perf_counter() - t
+        t = time.perf_counter()
+        bl.solve_numba_batch(params, Y0, a.rtol, a.rtol, t_max)
+        first = time.perf_counter() - t
+        steady, _ = _timed(lambda: bl.solve_numba_batch(params, Y0, a.rtol, a.rtol, t_max))
+        print(json.dumps(dict(first=first, steady=steady, prep=prep)))
+
+
+def _run_child(kind, env=None, **kw):
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", kind]
+    for k, v in kw.items():
+        cmd += [f"--{k.replace('_', '-')}", str(v)]
+    full_env = {**os.environ, **(env or {})}
+    full_env["PYTHONPATH"] = str(ROOT) + os.pathsep + full_env.get("PYTHONPATH", "")
+    out = subprocess.run(cmd, capture_output=True, text=True, env=full_env, timeout=1800)
+    if out.returncode != 0:
+        raise RuntimeError(f"child {kind} failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+# ---------------------------------------------------------------------------------------
+# measurements
+# ---------------------------------------------------------------------------------------
+
+
+def _rel_errors(values: dict, ref: dict, n: int, ok=None) -> dict:
+    """Max and median of |x / ref - 1| over the first n cases (where ``ok``, if given)."""
+    out = {}
+    mask = np.ones(n, bool) if ok is None else np.asarray(ok[:n], bool)
+    for k in OUTPUTS:
+        e = np.abs(np.asarray(values[k][:n], float) / np.asarray(ref[k][:n], float) - 1.0)[mask]
+        out[f"{k}_max"] = float(np.nanmax(e)) if e.size else float("nan")
+        out[f"{k}_median"] = float(np.nanmedian(e)) if e.size else float("nan")
+    out["failed"] = int(n - mask.sum())
+    return out
+
+
+def _one_at_a_time(cs, settings):
+    """(jitted single-case program, list of per-case parameter dicts): no vmap, one call per case."""
+    import jax
+    import jax.numpy as jnp
+
+    from tmjax.api import _case_outputs
+    from tmjax.cases import GROUP_FIELDS, NUMERIC_FIELDS, normalise_cases
+
+    frame = normalise_cases(cs)
+    row = frame.iloc[0]
+    group = {k: row[k] for k in GROUP_FIELDS}
+    group["dof"] = int(group["dof"])
+    group["default_mass"] = bool(np.isnan(row["mass"]))
+    singles = [{k: jnp.asarray(float(frame.iloc[i][k])) for k in NUMERIC_FIELDS} for i in range(len(frame))]
+    return jax.jit(lambda p: _case_outputs(p, group, settings)), singles
+
+
+def bench_missile(missile, a, log):
+    import jax
+
+    import tmjax
+    from benchmarks import baselines as bl
+
+    ns = sorted(a.n)
+    n_max = max(ns)
+    cs = CASES[missile](max(n_max, a.acc_n, a.scipy_n, a.single_n))
+    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol)
+    res = dict(missile=missile, ns=ns, rates={}, cpu_rates={}, compile={}, contenders={})
+    log(f"[{missile}] building {len(cs)} initial states")
+    params, Y0, t_max = bl.initial_states(cs)
+
+    # ---- tmjax vectorised --------------------------------------------------------------
+    tm_out = {}
+    for chunk in a.chunks:
+        t = time.perf_counter()
+        tmjax.simulate(cs[:chunk], settings=settings, chunk_size=chunk)
+        res["compile"][f"tmjax first call, chunk {chunk} (s)"] = time.perf_counter() - t
+        for n in ns:
+            dt, df = _timed(lambda n=n, chunk=chunk: tmjax.simulate(cs[:n], settings=settings, chunk_size=chunk))
+            res["rates"][("tmjax", chunk, n)] = n / dt
+            res["cpu_rates"][("tmjax", chunk, n)] = n / LAST_CPU[0]
+            log(f"[{missile}] tmjax chunk {chunk:4d} N {n:6d}: {n / dt:9.1f} traj/s")
+            if n == n_max:
+                tm_out[chunk] = df
+    tm_df = tm_out[a.chunks[0]]
+    if len(a.chunks) > 1:
+        other = tm_out[a.chunks[1]]
+        x, y = tm_df["max_speed"].to_numpy(), other["max_speed"].to_numpy()
+        res["chunk_identical"] = bool(np.array_equal(x, y))
+        res["chunk_max_rel_diff"] = float(np.max(np.abs(x / y - 1.0)))
+
+    # ---- tmjax one case at a time: jax.jit of the per-case program, no vmap ---------------
+    n1 = min(a.single_n, n_max)
+    one, singles = _one_at_a_time(cs[:n1], settings)
+    jax.block_until_ready(one(singles[0]))
+    dt, outs1 = _timed(lambda: [jax.device_get(one(p)) for p in singles])
+    df1 = {k: np.array([float(o[k]) for o in outs1]) for k in (*OUTPUTS, "steps")}
+    res["rates"][("tmjax-1", None, None)] = n1 / dt
+    res["cpu_rates"][("tmjax-1", None, None)] = n1 / LAST_CPU[0]
+    # unbatched code is compiled differently (tmjax.api._MIN_WIDTH): equal to rounding, not bits
+    res["single_max_rel_diff"] = float(np.max(np.abs(df1["max_speed"] / tm_out[a.chunks[0]]["max_speed"].to_numpy()[:n1] - 1)))
+    log(f"[{missile}] tmjax one at a time ({n1} cases): {n1 / dt:.1f} traj/s")
+
+    # ---- SciPy -------------------------------------------------------------------------
+    ns_sp = min(a.scipy_n, n_max)
+    bl.solve_scipy(params, Y0[0], a.rtol, a.atol, t_max=t_max)  # warm-up (imports)
+    t, c = time.perf_counter(), time.process_time()
+    sp = [bl.solve_scipy(params, Y0[i], a.rtol, a.atol, t_max=t_max) for i in range(ns_sp)]
+    dt = time.perf_counter() - t
+    res["rates"][("scipy", None, None)] = ns_sp / dt
+    res["cpu_rates"][("scipy", None, None)] = ns_sp / (time.process_time() - c)
+    log(f"[{missile}] SciPy RK45 ({ns_sp} cases): {ns_sp / dt:.2f} traj/s")
+
+    # ---- numba -------------------------------------------------------------------------
+    t = time.perf_counter()
+    bl.solve_numba_batch(params, Y0[:1], a.rtol, a.atol, t_max)
+    res["compile"]["numba first call, 1 thread (s; on-disk cache)"] = time.perf_counter() - t
+    t = time.perf_counter()
+    bl.solve_numba_batch(params, Y0[:1], a.rtol, a.atol, t_max, parallel=True, threads=a.threads)
+    res["compile"]["numba first call, prange (s; on-disk cache)"] = time.perf_counter() - t
+    nb_out = None
+    for n in ns:
+        dt, out = _timed(lambda n=n: bl.solve_numba_batch(params, Y0[:n], a.rtol, a.atol, t_max))
+        res["rates"][("numba-1", None, n)] = n / dt
+        res["cpu_rates"][("numba-1", None, n)] = n / LAST_CPU[0]
+        dtp, outp = _timed(lambda n=n: bl.solve_numba_batch(params, Y0[:n], a.rtol, a.atol, t_max,
+                                                             parallel=True, threads=a.threads))
+        res["rates"][("numba-p", None, n)] = n / dtp
+        log(f"[{missile}] numba N {n:6d}: 1 thread {n / dt:9.1f}, {a.threads} threads {n / dtp:9.1f} traj/s")
+        if n == n_max:
+            nb_out = out
+            res["numba_parallel_identical"] = bool(np.array_equal(out, outp))
+
+    # ---- accuracy ----------------------------------------------------------------------
+    n_acc = min(a.acc_n, n_max)
+    # dtmin 1e-12 s: at rtol 1e-12 a step across the r = r1 jump of w must shrink to
+    # ~1e-11 s, below the default dtmin (1e-9 s), so ~5 % of the cases would end "step_size"
+    tight = tmjax.SolverSettings(rtol=1e-12, atol=1e-12, dtmin=1e-12)
+    log(f"[{missile}] reference: tmjax at 1e-12 on {n_acc} cases")
+    t = time.perf_counter()
+    ref_df = tmjax.simulate(cs[:n_acc], settings=tight, chunk_size=min(64, max(n_acc, 4)))
+    res["reference_seconds"] = time.perf_counter() - t
+    ref = {k: ref_df[k].to_numpy() for k in OUTPUTS}
+    nbr = bl.solve_numba_batch(params, Y0[:n_acc], 1e-12, 1e-12, t_max, dtmin=1e-12)
+    nbr_d = {k: nbr[:, bl.NUMBA_FIELDS.index(k)] for k in OUTPUTS}
+    n_x = min(a.cross_n, n_acc)
+    spx = [bl.solve_scipy(params, Y0[i], 1e-12, 1e-12, method="DOP853", t_max=t_max) for i in range(n_x)]
+    res["reference_not_ok"] = int((ref_df["status"] != "ok").sum())
+    res["cross"] = {
+        f"numba Tsit5 1e-12 ({n_acc} cases)": _rel_errors(nbr_d, ref, n_acc, ok=nbr[:, bl.NUMBA_FIELDS.index("status")] == bl.OK),
+        f"SciPy DOP853 1e-12 ({n_x} cases)": _rel_errors({k: [s[k] for s in spx] for k in OUTPUTS}, ref, n_x,
+                                                         ok=[s["status"] == "ok" for s in spx]),
+    }
+    col = bl.NUMBA_FIELDS.index
+    contenders = {
+        "tmjax (vectorised)": (min(n_acc, n_max), {k: tm_df[k].to_numpy() for k in OUTPUTS}, tm_df["steps"].to_numpy()),
+        "tmjax (one at a time)": (min(n_acc, n1), {k: df1[k] for k in OUTPUTS}, df1["steps"]),
+        "SciPy RK45": (min(n_acc, ns_sp), {k: [s[k] for s in sp] for k in OUTPUTS}, np.array([s["steps"] for s in sp])),
+        "numba Tsit5": (min(n_acc, n_max), {k: nb_out[:, col(k)] for k in OUTPUTS}, nb_out[:, col("steps")]),
+    }
+    st = tm_df["steps"].to_numpy()
+    c0 = a.chunks[0]
+    if len(st) >= c0:
+        chunk_max = st[: len(st) // c0 * c0].reshape(-1, c0).max(axis=1)
+        res["lane_efficiency"] = float(st[: len(st) // c0 * c0].mean() / chunk_max.mean())
+    for name, (n, vals, steps) in contenders.items():
+        res["contenders"][name] = dict(cases=n, **_rel_errors(vals, ref, n), steps_mean=float(np.mean(steps)),
+                                       steps_max=int(np.max(steps)), steps_cases=len(steps))
+    res["contenders"]["reference tmjax 1e-12"] = dict(cases=n_acc, steps_mean=float(ref_df["steps"].mean()),
+                                                      steps_max=int(ref_df["steps"].max()), steps_cases=n_acc)
+    status = dict(tmjax=int((tm_df["status"] != "ok").sum()),
+                  numba=int((nb_out[:, col("status")] != bl.OK).sum()),
+                  scipy=sum(s["status"] != "ok" for s in sp))
+    res["not_ok"] = status
+    return res
+
+
+def bench_compile_memory(a, log):
+    out = {}
+    chunk = a.chunks[0]
+    with tempfile.TemporaryDirectory() as cache:
+        env = {"TMJAX_CACHE_DIR": cache}
+        log("compile: cold (empty TMJAX_CACHE_DIR)")
+        out["cold"] = _run_child("compile", env, missile="pipe12", child_n=4, child_chunk=chunk, rtol=a.rtol)
+        log("compile: warm (same cache dir, new process)")
+        out["warm"] = _run_child("compile", env, missile="pipe12", child_n=4, child_chunk=chunk, rtol=a.rtol)
+    if not a.smoke:
+        with tempfile.TemporaryDirectory() as cache:
+            log("numba: cold compile (empty NUMBA_CACHE_DIR)")
+            out["numba_cold"] = _run_child("numba-compile", {"NUMBA_CACHE_DIR": cache}, missile="pipe12",
+                                           child_n=4, child_chunk=chunk, rtol=a.rtol)
+    out["memory"] = {}
+    for n in ([max(a.n)] if a.smoke else sorted(a.n)):
+        log(f"memory: N {n}")
+        out["memory"][n] = _run_child("memory", missile="pipe12", child_n=n, child_chunk=chunk, rtol=a.rtol)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# report
+# ---------------------------------------------------------------------------------------
+
+
+def _machine():
+    import jax
+    import numba
+    import scipy
+
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return dict(cpu=cpu, cores=os.cpu_count(), python=platform.python_version(), jax=jax.__version__,
+                numpy=np.__version__, numba=numba.__version__, scipy=scipy.__version__,
+                platform=platform.platform(), date=time.strftime("%Y-%m-%d %H:%M"),
+                load_start=_load())
+
+
+def _load():
+    try:
+        return "/".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
+
+
+def _fmt(x, digits=3):
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "-"
+    if isinstance(x, int | np.integer):
+        return str(x)
+    return f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:.0f}"
+
+
+def report(results, cm, a, machine):
+    lines, rows = [], []
+    m = machine
+    lines += [
+        "# tmjax throughput vs SciPy and numba (same physics)",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, JAX {m['jax']}, NumPy {m['numpy']}, "
+        f"numba {m['numba']}, SciPy {m['scipy']}; {m['platform']}; {m['date']}.",
+        f"Load average (1, 5, 15 min) at the start {m['load_start']}, at the end {m['load_end']} "
+        f"(the machine is shared: a load above the core count means the benchmark did not have the cores to itself).",
+        f"Tolerances rtol = {a.rtol:g}, atol = {a.atol:g}; float64; dtmax 0.05 s; warm (compile excluded). "
+        "Each rate is the best of up to 5 repetitions (>= 1 s in all, or one run); timings on a shared "
+        "machine are noisy; ratios are measured in the same run.",
+        "",
+    ]
+    for res in results:
+        ms = res["missile"]
+        r = res["rates"]
+        sp = r[("scipy", None, None)]
+        one = r[("tmjax-1", None, None)]
+        lines += [f"## {ms}: trajectories per second", ""]
+        hdr = ["N"] + [f"tmjax chunk {c}" for c in a.chunks] + [
+            "tmjax best", f"SciPy RK45 (on min(N, {a.scipy_n}))", "numba 1 thread", f"numba {a.threads} threads",
+            f"tmjax one at a time (on {min(a.single_n, max(res['ns']))})",
+            "tmjax/SciPy", "tmjax/numba-1", f"tmjax/numba-{a.threads}", "tmjax vec/one-at-a-time"]
+        lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+        for n in res["ns"]:
+            tm = [r[("tmjax", c, n)] for c in a.chunks]
+            best = max(tm)
+            n1, npar = r[("numba-1", None, n)], r[("numba-p", None, n)]
+            vals = [n, *tm, best, sp, n1, npar, one, best / sp, best / n1, best / npar, best / one]
+            lines.append("| " + " | ".join(_fmt(v) for v in vals) + " |")
+            for name, v in zip(hdr[1:], vals[1:], strict=True):
+                rows.append(dict(section="throughput", missile=ms, contender=name, n=n, metric="traj/s" if "/" not in name else "ratio", value=v))
+        cr = res["cpu_rates"]
+        chdr = ["N"] + [f"tmjax chunk {c}" for c in a.chunks] + [
+            "SciPy RK45", "numba 1 thread", "tmjax one at a time", "tmjax/SciPy", "tmjax/numba-1", "tmjax vec/one-at-a-time"]
+        lines += ["", f"### {ms}: trajectories per CPU-second (this process, all threads; waiting for a core "
+                  "on the shared machine is not counted)", "",
+                  "| " + " | ".join(chdr) + " |", "|" + "---|" * len(chdr)]
+        for n in res["ns"]:
+            tm = [cr[("tmjax", c, n)] for c in a.chunks]
+            best = max(tm)
+            csp, cn1, cone = cr[("scipy", None, None)], cr[("numba-1", None, n)], cr[("tmjax-1", None, None)]
+            vals = [n, *tm, csp, cn1, cone, best / csp, best / cn1, best / cone]
+            lines.append("| " + " | ".join(_fmt(v) for v in vals) + " |")
+            for name, v in zip(chdr[1:], vals[1:], strict=True):
+                rows.append(dict(section="throughput-cpu", missile=ms, contender=name, n=n,
+                                 metric="traj/cpu-s" if "/" not in name else "ratio", value=v))
+        lines += [
+            "",
+            f"SciPy and tmjax-one-at-a-time rates are measured once on their first cases (per-trajectory cost "
+            f"does not depend on N) and repeated in every row. tmjax one at a time = `jax.jit` of the "
+            f"per-case program (`tmjax.api._case_outputs`, no vmap), one call per case. "
+            f"Chunk sizes {a.chunks} give identical results: {res.get('chunk_identical', '-')} (max relative "
+            f"difference of max_speed {_fmt(res.get('chunk_max_rel_diff'))}); one at a time vs "
+            f"vectorised, max relative difference of max_speed: {_fmt(res.get('single_max_rel_diff'))}; numba prange results "
+            f"identical to 1 thread: {res.get('numba_parallel_identical', '-')}. Cases not ending in an impact: {res['not_ok']}. "
+            f"Lane efficiency of the vectorised loop (mean accepted steps / mean over chunks of {a.chunks[0]} of the "
+            f"largest; a vmapped while loop runs until its slowest case ends): {_fmt(res.get('lane_efficiency'))}.",
+            "",
+            f"### {ms}: accuracy against tmjax at rtol = atol = 1e-12 (relative errors), accepted steps",
+            "",
+            "| contender | cases | max_speed max | max_speed median | range max | range median | steps mean | steps max |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for name, c in res["contenders"].items():
+            vals = [c.get("cases"), c.get("max_speed_max"), c.get("max_speed_median"), c.get("range_max"),
+                    c.get("range_median"), c.get("steps_mean"), c.get("steps_max")]
+            lines.append(f"| {name} | " + " | ".join(_fmt(v) for v in vals) + " |")
+            for k, v in c.items():
+                rows.append(dict(section="accuracy", missile=ms, contender=name, n=c.get("cases"), metric=k, value=v))
+        lines += ["", "Cross-check of the reference (same cases):", ""]
+        for name, c in res["cross"].items():
+            fail = f"; {c['failed']} case(s) did not end in an impact and are excluded" if c["failed"] else ""
+            lines.append(f"- {name}: max_speed max {_fmt(c['max_speed_max'])}, range max {_fmt(c['range_max'])}{fail}")
+            for k, v in c.items():
+                rows.append(dict(section="cross-check", missile=ms, contender=name, n="", metric=k, value=v))
+        lines += ["", f"Reference run time: {res['reference_seconds']:.1f} s ({res['reference_not_ok']} reference cases not ok). First calls (compile or cache load): "
+                  + "; ".join(f"{k} {v:.1f}" for k, v in res["compile"].items()), ""]
+        for k, v in res["compile"].items():
+            rows.append(dict(section="compile", missile=ms, contender=k, n="", metric="s", value=v))
+    if cm:
+        nan = float("nan")
+        c, w = cm["cold"], cm["warm"]
+        nc = cm.get("numba_cold", dict(first=nan, steady=nan))
+        lines += [
+            "## Compile time (pipe12, 4 cases, subprocesses)",
+            "",
+            "| | first simulate call s | steady call s | compile ≈ first - steady s | of which tracing + lowering s |",
+            "|---|---|---|---|---|",
+            f"| tmjax, cold (empty TMJAX_CACHE_DIR) | {c['first']:.2f} | {c['steady']:.3f} | {c['first'] - c['steady']:.2f} | {c['trace_lower']:.2f} |",
+            f"| tmjax, warm (persistent cache) | {w['first']:.2f} | {w['steady']:.3f} | {w['first'] - w['steady']:.2f} | {w['trace_lower']:.2f} |",
+            *([f"| numba, cold (empty NUMBA_CACHE_DIR) | {nc['first']:.2f} | {nc['steady']:.4f} | {nc['first'] - nc['steady']:.2f} | - |"]
+              if "numba_cold" in cm else []),
+            "",
+            f"## Peak memory of tmjax vs N (pipe12, chunk {a.chunks[0]}, one subprocess per N)",
+            "",
+            "| N | peak RSS after compile MB | peak RSS after the run MB | run s |",
+            "|---|---|---|---|",
+        ]
+        for key, d in [("cold", c), ("warm", w), ("numba_cold", nc)][: 3 if "numba_cold" in cm else 2]:
+            for k, v in d.items():
+                rows.append(dict(section="compile", missile="pipe12", contender=key, n=4, metric=k, value=v))
+        for n, d in cm["memory"].items():
+            lines.append(f"| {n} | {d['before_mb']:.0f} | {d['peak_mb']:.0f} | {d['seconds']:.1f} |")
+            for k, v in d.items():
+                rows.append(dict(section="memory", missile="pipe12", contender="tmjax", n=n, metric=k, value=v))
+        lines.append("")
+    return "\n".join(lines), rows
+
+
+def targets(results, cm, a, rows):
+    """The targets of issue 6, each with the measured number and met / not met."""
+    lines = ["", "## Targets (issue 6)", "", "| target | measured | met |", "|---|---|---|"]
+
+    def add(name, value, ok, text):
+        lines.append(f"| {name} | {text} | {'yes' if ok else 'no'} |")
+        rows.append(dict(section="targets", missile="pipe12", contender=name, n="", metric="value", value=value))
+
+    res = results[0]
+    r = res["rates"]
+    n_t = 4096 if 4096 in res["ns"] else max(res["ns"])
+    best = max(r[("tmjax", c, n_t)] for c in a.chunks)
+    sp, n1, npar = r[("scipy", None, None)], r[("numba-1", None, n_t)], r[("numba-p", None, n_t)]
+    cr = res["cpu_rates"]
+    cbest = max(cr[("tmjax", c, n_t)] for c in a.chunks)
+    csp, cn1 = cr[("scipy", None, None)], cr[("numba-1", None, n_t)]
+    add(f"tmjax >= 500x SciPy RK45 loop (N = {n_t}; met on CPU time)", cbest / csp, cbest / csp >= 500,
+        f"CPU time {cbest / csp:.0f}x ({cbest:.0f} vs {csp:.1f} traj/cpu-s); wall {best / sp:.0f}x ({best:.0f} vs {sp:.1f} traj/s)")
+    add(f"tmjax >= 0.5x numba, 1 thread (N = {n_t}; met on CPU time)", cbest / cn1, cbest / cn1 >= 0.5,
+        f"CPU time {cbest / cn1:.2f}x ({cbest:.0f} vs {cn1:.0f} traj/cpu-s); wall {best / n1:.2f}x ({best:.0f} vs {n1:.0f} traj/s)")
+    add(f"tmjax >= 0.5x numba, {a.threads} threads (N = {n_t}; wall)", best / npar, best / npar >= 0.5,
+        f"{best / npar:.2f}x ({best:.0f} vs {npar:.0f} traj/s)")
+    if cm:
+        cold = cm["cold"]["first"] - cm["cold"]["steady"]
+        warm = cm["warm"]["first"] - cm["warm"]["steady"]
+        add("cold compile <= 15 s", cold, cold <= 15, f"{cold:.1f} s")
+        add("warm compile (persistent cache) <= 3 s", warm, warm <= 3, f"{warm:.1f} s")
+        mem = cm["memory"]
+        big = [n for n in sorted(mem) if n >= 4 * a.chunks[0]]
+        if len(big) >= 2:
+            growth = mem[big[-1]]["peak_mb"] - mem[big[0]]["peak_mb"]
+            add(f"peak memory flat in N beyond one chunk (N {big[0]} -> {big[-1]})", growth, growth <= 50,
+                f"{mem[big[0]]['peak_mb']:.0f} -> {mem[big[-1]]['peak_mb']:.0f} MB ({growth:+.0f} MB)")
+    acc = res["contenders"]
+    errs = {k: v.get("max_speed_median") for k, v in acc.items() if "reference" not in k}
+    lines += ["", "Accuracy at the benchmark tolerance (median relative error of max_speed against the reference): "
+              + ", ".join(f"{k} {_fmt(v)}" for k, v in errs.items()) + ".", ""]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=lambda s: [int(x) for x in s.split(",")], default=[1, 64, 1024, 4096, 16384])
+    p.add_argument("--car-max-n", type=int, default=4096, help="largest N for the car (0: skip the car)")
+    p.add_argument("--chunks", type=lambda s: [int(x) for x in s.split(",")], default=[64, 256])
+    p.add_argument("--rtol", type=float, default=1e-6)
+    p.add_argument("--atol", type=float, default=None, help="default: rtol")
+    p.add_argument("--threads", type=int, default=2, help="numba prange threads")
+    p.add_argument("--scipy-n", type=int, default=32)
+    p.add_argument("--single-n", type=int, default=32)
+    p.add_argument("--acc-n", type=int, default=256, help="cases in the accuracy comparison")
+    p.add_argument("--cross-n", type=int, default=4, help="cases of the SciPy DOP853 1e-12 cross-check")
+    p.add_argument("--no-subprocess", action="store_true", help="skip compile-time and memory subprocesses")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    p.add_argument("--smoke", action="store_true")
+    p.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--missile", default="pipe12", help=argparse.SUPPRESS)
+    p.add_argument("--child-n", type=int, default=4, help=argparse.SUPPRESS)
+    p.add_argument("--child-chunk", type=int, default=64, help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    if a.child:
+        _child(a)
+        return 0
+    a.atol = a.rtol if a.atol is None else a.atol
+    if a.smoke:
+        a.n, a.chunks, a.scipy_n, a.single_n, a.acc_n, a.cross_n = [1, 8], [4], 2, 2, 4, 1
+        a.car_max_n = 0  # the car runs the same code; skipped to keep CI under 2 minutes
+    t0 = time.perf_counter()
+
+    def log(msg):
+        print(f"[{time.perf_counter() - t0:7.1f}s] {msg}", file=sys.stderr, flush=True)
+
+    machine = _machine()
+    results = [bench_missile("pipe12", a, log)]
+    if a.car_max_n > 0:
+        car_args = argparse.Namespace(**vars(a))
+        car_args.n = [n for n in a.n if n <= a.car_max_n] or [min(a.n)]
+        results.append(bench_missile("car", car_args, log))
+    cm = None if a.no_subprocess else bench_compile_memory(a, log)
+    machine["load_end"] = _load()
+    md, rows = report(results, cm, a, machine)
+    md += targets(results, cm, a, rows)
+    md += f"\nTotal benchmark wall time {time.perf_counter() - t0:.0f} s.\n"
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "throughput.md").write_text(md)
+    with open(a.out / "throughput.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["section", "missile", "contender", "n", "metric", "value"])
+        w.writeheader()
+        w.writerows(rows)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
