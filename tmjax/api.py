@@ -160,7 +160,9 @@ def padded_batches(frame: pd.DataFrame, chunk_size: int):
     of the chunk, the numeric case fields as arrays of width max(chunk_size, _MIN_WIDTH)
     (padded with copies of the last case), and the number of real cases. Batches narrower
     than _MIN_WIDTH compile to different (scalar) vector code whose last bits differ;
-    padding keeps results bit-identical across chunk sizes.
+    padding keeps results bit-identical across chunk sizes 4 .. 16 (tested). Wider
+    programs can still round differently: chunk 64 vs 256 differ in the last bit of
+    max_speed in 20 of 256 pipe cases (benchmarks/throughput.py).
     """
     for key, idx in frame.groupby(list(GROUP_FIELDS), sort=False).groups.items():
         idx = np.asarray(idx)

@@ -491,15 +491,13 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
             values[o][target] = np.asarray(vals[o])[:m]
             derivs[o][target] = np.asarray(ders[o])[:m]
             flags[o][target] = np.asarray(flg[o])[:m]
-    df = frame.copy()
     ok = status == Status.OK
     units = dict(OUTPUT_COLUMNS)
-    for o in outputs:
-        df[o] = np.where(ok, values[o], np.nan)
+    cols = {o: np.where(ok, values[o], np.nan) for o in outputs}
     for o in outputs:
         for j, w in enumerate(wrt):
             d = np.where(ok & (flags[o] == 0), derivs[o][:, j], np.nan)
-            df[f"d_{o}_d_{w}"] = d
+            cols[f"d_{o}_d_{w}"] = d
             if w == "azimuth":
                 x = np.full(n, np.nan)  # an angle's origin is arbitrary: no elasticity
             elif w == "distance":
@@ -507,18 +505,19 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
             else:
                 x = frame[w].to_numpy(float)
             with np.errstate(divide="ignore", invalid="ignore"):
-                df[f"e_{o}_{w}"] = np.where((x != 0) & (df[o].to_numpy() != 0), d * x / df[o].to_numpy(), np.nan)
+                cols[f"e_{o}_{w}"] = np.where((x != 0) & (cols[o] != 0), d * x / cols[o], np.nan)
             per = {"azimuth": "deg", "distance": "m"}.get(w) or _unit(w)
             units[f"d_{o}_d_{w}"] = f"{OUTPUT_COLUMNS[o]} per {per}"
             units[f"e_{o}_{w}"] = "-"
-    df["status"] = [STATUS_NAMES[int(s)] for s in status]
-    df["steps"] = steps
+    cols["status"] = [STATUS_NAMES[int(s)] for s in status]
+    cols["steps"] = steps
     units["steps"] = "-"
     notes = []
     for i in range(n):
         bad = [f"{o}: {name}" for o in outputs for bit, name in _FLAG_NAMES.items() if flags[o][i] & bit]
         notes.append("; ".join(bad) if bad else ("ok" if ok[i] else "-"))
-    df["derivative_status"] = notes
+    cols["derivative_status"] = notes
+    df = pd.concat([frame, pd.DataFrame(cols, index=frame.index)], axis=1)
     df.attrs["units"] = units
     return df
 
@@ -573,12 +572,12 @@ def finite_differences(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc"
             runs += [_perturbed(case, w, h), _perturbed(case, w, -h)]
             steps.append(h)
     df = simulate(runs, settings=settings, chunk_size=chunk_size)
-    out = frame.copy()
     ok = (df["status"].to_numpy() == "ok").reshape(len(frame), len(wrt), 2).all(axis=2)
+    cols = {}
     for o in outputs:
         v = df[o].to_numpy(float).reshape(len(frame), len(wrt), 2)
         d = (v[:, :, 0] - v[:, :, 1]) / (2.0 * np.asarray(steps).reshape(len(frame), len(wrt)))
         for j, w in enumerate(wrt):
-            out[f"d_{o}_d_{w}"] = np.where(ok[:, j], d[:, j], np.nan)
-    out["status"] = np.where(ok.all(axis=1), "ok", "failed")
-    return out
+            cols[f"d_{o}_d_{w}"] = np.where(ok[:, j], d[:, j], np.nan)
+    cols["status"] = np.where(ok.all(axis=1), "ok", "failed")
+    return pd.concat([frame, pd.DataFrame(cols, index=frame.index)], axis=1)
