@@ -547,36 +547,44 @@ def _fd_step(case: dict, param: str, relative: float) -> float:
 
 
 def finite_differences(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0"), *,
-                       settings: SolverSettings | None = None, relative_step: float = 1e-5,
-                       chunk_size: int = 64) -> pd.DataFrame:
+                       settings: SolverSettings | None = None, relative_step: float = 1e-3,
+                       extrapolate: bool = True, chunk_size: int = 64) -> pd.DataFrame:
     """Central finite differences of :func:`tmjax.simulate` (a reference for :func:`sensitivity`).
 
     Step h = relative_step x |p| (relative_step where p = 0; 100 x relative_step degrees
-    for the azimuth). At 1e-5 the truncation error is < 1e-5 relative on the 6-DOF pipe
-    (measured: a yaw derivative moves by 2e-4 from h = 1e-4 |p| to 1e-5 |p|, and by 2e-5
-    from 1e-5 to 1e-6). Default settings rtol = atol = 1e-12 with dtmin 1e-15 (the error
-    controller crosses the jump of w at r = r1 only with steps ~1e-12 s), so that the
-    quotients' solver noise (~1e-11 / relative_step) stays ~1e-6. Every perturbation runs
-    in one batch. Returns one row per case with ``d_<output>_d_<param>``
-    (NaN where either perturbed run failed) and ``status`` ("ok" if all runs succeeded).
+    for the azimuth). With ``extrapolate`` (default) the quotients at h and h/10 are
+    combined by Richardson extrapolation, D = D(h/10) + (D(h/10) - D(h))/99, which removes
+    the O(h^2) truncation error while the steps stay large enough for the solver's noise
+    (measured on the 6-DOF pipe at rtol 1e-12: the plain quotient of a yaw derivative moves
+    by 2e-4 between h = 1e-4 |p| and 1e-5 |p|; on other cases the quotient at 1e-5 |p|
+    scatters by percents from primal noise, while the extrapolated value at 1e-3 / 1e-4
+    agrees with the forward sensitivities to ~1e-5). Default settings rtol = atol = 1e-12
+    with dtmin 1e-15 (the error controller crosses the jump of w at r = r1 only with steps
+    ~1e-12 s). Every perturbation runs in one batch. Returns one row per case with
+    ``d_<output>_d_<param>`` (NaN where a perturbed run failed) and ``status`` ("ok" if
+    all runs succeeded).
     """
     from .api import simulate
 
     settings = settings or SolverSettings(rtol=1e-12, atol=1e-12, dtmin=1e-15)
     frame = normalise_cases(cases)
+    factors = (1.0, 0.1) if extrapolate else (1.0,)
     runs, steps = [], []
     for _, row in frame.iterrows():
         case = row.to_dict()
         for w in wrt:
-            h = _fd_step(case, w, relative_step)
-            runs += [_perturbed(case, w, h), _perturbed(case, w, -h)]
-            steps.append(h)
+            for f in factors:
+                h = _fd_step(case, w, relative_step * f)
+                runs += [_perturbed(case, w, h), _perturbed(case, w, -h)]
+                steps.append(h)
     df = simulate(runs, settings=settings, chunk_size=chunk_size)
-    ok = (df["status"].to_numpy() == "ok").reshape(len(frame), len(wrt), 2).all(axis=2)
+    shape = (len(frame), len(wrt), len(factors), 2)
+    ok = (df["status"].to_numpy() == "ok").reshape(shape).all(axis=(2, 3))
     cols = {}
     for o in outputs:
-        v = df[o].to_numpy(float).reshape(len(frame), len(wrt), 2)
-        d = (v[:, :, 0] - v[:, :, 1]) / (2.0 * np.asarray(steps).reshape(len(frame), len(wrt)))
+        v = df[o].to_numpy(float).reshape(shape)
+        q = (v[..., 0] - v[..., 1]) / (2.0 * np.asarray(steps).reshape(shape[:3]))
+        d = q[..., 1] + (q[..., 1] - q[..., 0]) / 99.0 if extrapolate else q[..., 0]
         for j, w in enumerate(wrt):
             cols[f"d_{o}_d_{w}"] = np.where(ok[:, j], d[:, j], np.nan)
     cols["status"] = np.where(ok.all(axis=1), "ok", "failed")

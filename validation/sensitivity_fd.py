@@ -9,9 +9,12 @@ and tornado parameters drawn uniformly; seeded) and 3-DOF cases; every output of
     python validation/sensitivity_fd.py             # 6 pipe12 + 2 car + 4 3-DOF cases
     python validation/sensitivity_fd.py --n 2       # quicker
 
-Relative difference = |AD - FD| / max(|FD|, floor), floor = 1e-6 |y| / max(|p|, 1): a
-derivative whose effect over the parameter's own scale is below 1e-6 of the output is
-compared absolutely. Pairs whose derivative is reported NaN (derivative_status corner /
+Reference FD = Richardson-extrapolated central differences at h = 1e-3 |p| and 1e-4 |p|
+(``tmjax.sensitivity.finite_differences``); column ``uncertainty`` = its relative distance
+from the same extrapolation at 3e-4 / 3e-5, a measure of the reference's own error. Relative
+difference = |AD - FD| / max(|FD|, floor), floor = max(1e-6 |y| / max(|p|, 1), 1e-9): a derivative
+whose effect over the parameter's own scale is below 1e-6 of the output is compared
+absolutely. Pairs whose derivative is reported NaN (derivative_status corner /
 tie / grazing) are counted, not compared.
 """
 
@@ -63,15 +66,19 @@ def main(argv=None):
         sub = [c for c in cases if c.get("dof", 6) == dof]
         wrt = WRT if dof == 6 else tuple(w for w in WRT if w not in ("yaw", "pitch", "q0"))
         ad = sensitivity(sub, outputs=SENSITIVITY_OUTPUTS, wrt=wrt)
-        fd = finite_differences(sub, outputs=SENSITIVITY_OUTPUTS, wrt=wrt)
+        fd = finite_differences(sub, outputs=SENSITIVITY_OUTPUTS, wrt=wrt)  # Richardson, 1e-3 / 1e-4
+        other = finite_differences(sub, outputs=SENSITIVITY_OUTPUTS, wrt=wrt, relative_step=3e-4)  # 3e-4 / 3e-5
         full = tmjax.cases.normalise_cases(sub)
         for i in range(len(sub)):
             for o in SENSITIVITY_OUTPUTS:
                 for w in wrt:
-                    d_ad, d_fd, y = ad[f"d_{o}_d_{w}"].iloc[i], fd[f"d_{o}_d_{w}"].iloc[i], ad[o].iloc[i]
+                    d_ad, y = ad[f"d_{o}_d_{w}"].iloc[i], ad[o].iloc[i]
+                    d_fd, d_other = fd[f"d_{o}_d_{w}"].iloc[i], other[f"d_{o}_d_{w}"].iloc[i]
                     x = 1.0 if w in ("azimuth", "distance") else abs(float(full[w].iloc[i]))
-                    floor = 1e-6 * abs(y) / max(x, 1.0)
-                    rows.append(dict(missile=sub[i]["missile"], dof=dof, case=i, output=o, param=w, ad=d_ad, fd=d_fd,
+                    floor = max(1e-6 * abs(y) / max(x, 1.0), 1e-9)  # absolute 1e-9 for y = 0
+                    rows.append(dict(missile=sub[i]["missile"], dof=dof, case=i, output=o, param=w, ad=d_ad,
+                                     fd=d_fd, fd_other=d_other,
+                                     uncertainty=abs(d_fd - d_other) / max(abs(d_fd), floor),
                                      rel=abs(d_ad - d_fd) / max(abs(d_fd), floor) if np.isfinite(d_ad) else np.nan,
                                      status=ad["status"].iloc[i], derivative_status=ad["derivative_status"].iloc[i],
                                      steps=ad["steps"].iloc[i]))
@@ -87,8 +94,10 @@ def main(argv=None):
         f"cases by dof; {len(compared)} of {len(df)} (case, output, parameter) pairs compared, "
         f"{int(df['rel'].isna().sum())} flagged not differentiable (derivative_status).",
         "",
-        f"Pairs within 1e-4: **{int((compared['rel'] <= 1e-4).sum())} / {len(compared)}**; worst "
-        f"{compared['rel'].max():.2e}; median {compared['rel'].median():.1e}.",
+        f"Pairs within 1e-4: **{int((compared['rel'] <= 1e-4).sum())} / {len(compared)}**; within "
+        f"max(1e-4, 2 x the reference's uncertainty): "
+        f"**{int((compared['rel'] <= np.maximum(1e-4, 2 * compared['uncertainty'])).sum())} / {len(compared)}**; "
+        f"worst {compared['rel'].max():.2e}; median {compared['rel'].median():.1e}.",
         "",
         "Worst relative difference per output (rows) and parameter (columns):",
         "",
