@@ -54,6 +54,7 @@ import pandas as pd
 from .api import OUTPUT_COLUMNS, _case_outputs, _monitors, build_model, padded_batches
 from .cases import NUMERIC_FIELDS, normalise_cases
 from .solve import STATUS_NAMES, MaxKind, SolverSettings, Status, integrate
+from .sweep import centre_from_placement, placement_from_centre
 
 __all__ = ["sensitivity", "finite_differences", "derivative_flags", "DERIVED_PARAMETERS", "SENSITIVITY_OUTPUTS", "case_sensitivities"]
 
@@ -531,10 +532,10 @@ def _unit(field):
 def _perturbed(case: dict, param: str, h: float) -> dict:
     """The case with ``param`` moved by h (derived placement parameters included)."""
     if param in DERIVED_PARAMETERS:
-        d = float(np.hypot(case["xtc0"], case["ytc0"]))
-        az = float(np.degrees(np.arctan2(-case["xtc0"], case["ytc0"])))
+        az, d = placement_from_centre(case["xtc0"], case["ytc0"])
         az, d = (az + h, d) if param == "azimuth" else (az, d + h)
-        return {**case, "xtc0": -d * np.sin(np.radians(az)), "ytc0": d * np.cos(np.radians(az))}
+        x, y = centre_from_placement(az, d)
+        return {**case, "xtc0": float(x), "ytc0": float(y)}
     return {**case, param: case[param] + h}
 
 

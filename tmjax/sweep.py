@@ -56,6 +56,28 @@ class SpecError(ValueError):
     """A sweep spec is invalid (the message names the key)."""
 
 
+def read_toml(path) -> dict:
+    """Parse a TOML spec file; SpecError if it is missing or not valid TOML."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise SpecError(f"spec file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: invalid TOML ({exc})") from None
+
+
+def centre_from_placement(azimuth_deg, distance):
+    """(x_tc0, y_tc0) [m] of the storm centre from the release point's azimuth [deg] and
+    distance [m] (the convention of the module docstring): d (-sin az, cos az)."""
+    az = np.deg2rad(azimuth_deg)
+    return -distance * np.sin(az), distance * np.cos(az)
+
+
+def placement_from_centre(xtc0, ytc0):
+    """Inverse of :func:`centre_from_placement`: (azimuth [deg], distance [m])."""
+    return np.degrees(np.arctan2(-xtc0, ytc0)), np.hypot(xtc0, ytc0)
+
+
 def spec_hash(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
@@ -86,12 +108,7 @@ def load_spec(path) -> dict:
     The cases themselves are checked by :func:`expand_spec`. Raises SpecError (the
     message names the section and key).
     """
-    try:
-        spec = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise SpecError(f"spec file not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: invalid TOML ({exc})") from None
+    spec = read_toml(path)
     unknown = set(spec) - _SECTIONS
     if unknown:
         raise SpecError(f"unknown key(s) {sorted(unknown)}; valid: {sorted(_SECTIONS)}")
@@ -227,13 +244,10 @@ def expand_spec(spec: dict) -> list[dict]:
         for piece in combo:
             case.update(piece)
         if "azimuth" in case or "distance" in case:
-            az = np.deg2rad(case.pop("azimuth", 0.0))
-            if "distance" in case:
-                d = case.pop("distance")
-            else:
-                d = FIELD_BY_NAME["ytc0"].default
-            case["xtc0"] = -d * float(np.sin(az))
-            case["ytc0"] = d * float(np.cos(az))
+            az = case.pop("azimuth", 0.0)
+            d = case.pop("distance") if "distance" in case else FIELD_BY_NAME["ytc0"].default
+            x, y = centre_from_placement(az, d)
+            case["xtc0"], case["ytc0"] = float(x), float(y)
         cases.append(case)
     try:
         normalise_cases(cases)

@@ -65,7 +65,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import time
-import tomllib
 from pathlib import Path
 
 import equinox as eqx
@@ -80,7 +79,7 @@ from .cases import FIELD_BY_NAME, NUMERIC_FIELDS, normalise_cases
 from .missiles import nominal_mass
 from .sensitivity import case_sensitivities, sensitivity
 from .solve import SolverSettings, Status
-from .sweep import SpecError, _si, expand_spec
+from .sweep import SpecError, _check_solver, _si, centre_from_placement, expand_spec, placement_from_centre, read_toml
 
 __all__ = ["OBJECTIVES", "WorstCaseSpec", "WorstCaseResult", "load_worst_case_spec", "worst_case",
            "grid_search"]
@@ -202,13 +201,7 @@ class WorstCaseResult:
 
 def load_worst_case_spec(path) -> WorstCaseSpec:
     """Read and validate a worst-case spec (TOML; see the module docstring)."""
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise SpecError(f"spec file not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: invalid TOML ({exc})") from None
-    return worst_case_spec(raw)
+    return worst_case_spec(read_toml(path))
 
 
 def worst_case_spec(raw: dict) -> WorstCaseSpec:
@@ -243,10 +236,8 @@ def worst_case_spec(raw: dict) -> WorstCaseSpec:
     if bad:
         raise SpecError(f"[search] unknown key(s) {sorted(bad)}; valid: {sorted(_SEARCH_KEYS)}")
     solver = dict(raw.get("solver", {}))
-    try:
-        final = SolverSettings(**solver)
-    except (TypeError, ValueError) as exc:
-        raise SpecError(f"[solver]: {exc}") from None
+    _check_solver(solver)
+    final = SolverSettings(**solver)
     return WorstCaseSpec(base=base, objective=raw["objective"], bounds=bounds,
                          grid={k: int(v) for k, v in raw.get("grid", {}).items()}, final_settings=final,
                          name=raw.get("name", "worst_case"), **search)
@@ -254,9 +245,9 @@ def worst_case_spec(raw: dict) -> WorstCaseSpec:
 
 def _placement_of(case: dict) -> dict:
     """Azimuth [deg] and distance [m] of a case's storm centre (tmjax.sweep convention)."""
-    x = case.get("xtc0", FIELD_BY_NAME["xtc0"].default)
-    y = case.get("ytc0", FIELD_BY_NAME["ytc0"].default)
-    return {"azimuth": float(np.degrees(np.arctan2(-x, y))), "distance": float(np.hypot(x, y))}
+    az, d = placement_from_centre(case.get("xtc0", FIELD_BY_NAME["xtc0"].default),
+                                  case.get("ytc0", FIELD_BY_NAME["ytc0"].default))
+    return {"azimuth": float(az), "distance": float(d)}
 
 
 def _case_at(spec: WorstCaseSpec, values: dict) -> dict:
@@ -266,8 +257,8 @@ def _case_at(spec: WorstCaseSpec, values: dict) -> dict:
     if set(values) & set(_PLACEMENT):
         az = float(values.get("azimuth", spec.base.get("_azimuth", 0.0)))
         d = float(values.get("distance", spec.base.get("_distance", 0.0)))
-        case["xtc0"] = -d * np.sin(np.radians(az))
-        case["ytc0"] = d * np.cos(np.radians(az))
+        x, y = centre_from_placement(az, d)
+        case["xtc0"], case["ytc0"] = float(x), float(y)
     return case
 
 
@@ -316,7 +307,7 @@ class _Problem(eqx.Module):
                 d = x[i]
             else:
                 p[k] = x[i]
-        if az is not None:
+        if az is not None:  # centre_from_placement, traceable
             p["xtc0"] = -d * jnp.sin(jnp.deg2rad(az))
             p["ytc0"] = d * jnp.cos(jnp.deg2rad(az))
         return p
@@ -433,7 +424,7 @@ def worst_case(spec, *, progress: bool = False) -> WorstCaseResult:
         aux = np.asarray(aux)
         obj, ok = aux[:, 0], aux[:, 1] > 0.5
         # the aux of the accepted point (the line search's rejected trials are worse)
-        accepted_x = lo + (hi - lo) * np.sin(np.asarray(u)) ** 2
+        accepted_x = np.asarray(jax.vmap(problem.to_x)(u))
         for s in range(spec.starts):
             if ok[s] and obj[s] > best[0]:
                 best = (float(obj[s]), accepted_x[s].copy())
@@ -466,7 +457,7 @@ def worst_case(spec, *, progress: bool = False) -> WorstCaseResult:
     trajectories += 1
     starts = pd.DataFrame({**{f"start_{k}": x0[:, j] for j, k in enumerate(names)},
                            "start_value": start_values,
-                           **{f"final_{k}": (lo + (hi - lo) * np.sin(np.asarray(u)) ** 2)[:, j]
+                           **{f"final_{k}": accepted_x[:, j]
                               for j, k in enumerate(names)},
                            "final_value": -np.asarray(state.f_info.f) * scale,
                            "converged": done})
