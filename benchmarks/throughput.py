@@ -7,7 +7,7 @@ Cases: the 12-in pipe base case (report Section IV-B4) with random attitude and 
 an ``@njit`` Tsit5 with tmjax's step-size control, one thread and ``prange`` threads.
 
 Measured in one run, on the same cases (prefixes of one seeded list) wherever N allows:
-trajectories/s of tmjax ``simulate`` (chunk sizes, warm: compile excluded), SciPy
+trajectories/s of tmjax ``simulate`` (vector widths, warm: compile excluded), SciPy
 (on min(N, --scipy-n) cases; its rate does not depend on N), numba, tmjax one case at a
 time; cold and warm compile times (subprocesses, empty / reused ``TMJAX_CACHE_DIR``);
 peak RSS vs N (one subprocess per N); accuracy against tmjax at rtol = atol = 1e-12
@@ -83,7 +83,7 @@ def _timed(fn, min_time=1.0, max_reps=5):
 def _child(a):
     import tmjax
 
-    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.rtol)
+    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.rtol, vector_width=a.child_chunk)
     cs = CASES[a.missile](a.child_n)
     if a.child == "compile":
         import jax
@@ -96,7 +96,8 @@ def _child(a):
         first = time.perf_counter() - t
         steady, _ = _timed(lambda: tmjax.simulate(cs, settings=settings, chunk_size=a.child_chunk))
         # the Python side of the first call: tracing and lowering the same program (a fresh jit)
-        group, _, batch, _ = next(padded_batches(normalise_cases(cs), a.child_chunk))
+        group, _, batch, _ = next(padded_batches(normalise_cases(cs), a.child_chunk, width=a.child_chunk))
+        batch = {k: v[: a.child_chunk] for k, v in batch.items()}
         t = time.perf_counter()
         jax.jit(jax.vmap(lambda p: _case_outputs(p, group, settings))).lower(batch)
         lower = time.perf_counter() - t
@@ -184,23 +185,30 @@ def bench_missile(missile, a, log):
 
     # ---- tmjax vectorised --------------------------------------------------------------
     tm_out = {}
-    for chunk in a.chunks:
+    for width in a.widths:
+        sw = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=width)
         t = time.perf_counter()
-        tmjax.simulate(cs[:chunk], settings=settings, chunk_size=chunk)
-        res["compile"][f"tmjax first call, chunk {chunk} (s)"] = time.perf_counter() - t
+        tmjax.simulate(cs[:width], settings=sw, chunk_size=width)
+        res["compile"][f"tmjax first call, width {width} (s)"] = time.perf_counter() - t
         for n in ns:
-            dt, df = _timed(lambda n=n, chunk=chunk: tmjax.simulate(cs[:n], settings=settings, chunk_size=chunk))
-            res["rates"][("tmjax", chunk, n)] = n / dt
-            res["cpu_rates"][("tmjax", chunk, n)] = n / LAST_CPU[0]
-            log(f"[{missile}] tmjax chunk {chunk:4d} N {n:6d}: {n / dt:9.1f} traj/s")
+            dt, df = _timed(lambda n=n, sw=sw, width=width: tmjax.simulate(cs[:n], settings=sw, chunk_size=width))
+            res["rates"][("tmjax", width, n)] = n / dt
+            res["cpu_rates"][("tmjax", width, n)] = n / LAST_CPU[0]
+            log(f"[{missile}] tmjax width {width:4d} N {n:6d}: {n / dt:9.1f} traj/s")
             if n == n_max:
-                tm_out[chunk] = df
-    tm_df = tm_out[a.chunks[0]]
-    if len(a.chunks) > 1:
-        other = tm_out[a.chunks[1]]
-        x, y = tm_df["max_speed"].to_numpy(), other["max_speed"].to_numpy()
-        res["chunk_identical"] = bool(np.array_equal(x, y))
-        res["chunk_max_rel_diff"] = float(np.max(np.abs(x / y - 1.0)))
+                tm_out[width] = df
+    w0 = a.widths[0]
+    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=w0)
+    tm_df = tm_out[w0]
+    # the chunk size must not change a bit (the program always has vector_width lanes)
+    other_chunk = 4 * w0 + 3
+    rechunked = tmjax.simulate(cs[:n_max], settings=settings, chunk_size=other_chunk)
+    res["chunk_compare"] = f"chunk {w0} vs {other_chunk} at width {w0}"
+    res["chunk_identical"] = bool(all(np.array_equal(tm_df[k].to_numpy(), rechunked[k].to_numpy(), equal_nan=True)
+                                      for k in tmjax.OUTPUT_COLUMNS if k != "status"))
+    if len(a.widths) > 1:
+        x, y = tm_df["max_speed"].to_numpy(), tm_out[a.widths[1]]["max_speed"].to_numpy()
+        res["width_max_rel_diff"] = float(np.max(np.abs(x / y - 1.0)))
 
     # ---- tmjax one case at a time: jax.jit of the per-case program, no vmap ---------------
     n1 = min(a.single_n, n_max)
@@ -211,7 +219,7 @@ def bench_missile(missile, a, log):
     res["rates"][("tmjax-1", None, None)] = n1 / dt
     res["cpu_rates"][("tmjax-1", None, None)] = n1 / LAST_CPU[0]
     # unbatched code is compiled differently (tmjax.api._MIN_WIDTH): equal to rounding, not bits
-    res["single_max_rel_diff"] = float(np.max(np.abs(df1["max_speed"] / tm_out[a.chunks[0]]["max_speed"].to_numpy()[:n1] - 1)))
+    res["single_max_rel_diff"] = float(np.max(np.abs(df1["max_speed"] / tm_out[w0]["max_speed"].to_numpy()[:n1] - 1)))
     log(f"[{missile}] tmjax one at a time ({n1} cases): {n1 / dt:.1f} traj/s")
 
     # ---- SciPy -------------------------------------------------------------------------
@@ -272,7 +280,7 @@ def bench_missile(missile, a, log):
         "numba Tsit5": (min(n_acc, n_max), {k: nb_out[:, col(k)] for k in OUTPUTS}, nb_out[:, col("steps")]),
     }
     st = tm_df["steps"].to_numpy()
-    c0 = a.chunks[0]
+    c0 = a.widths[0]
     if len(st) >= c0:
         chunk_max = st[: len(st) // c0 * c0].reshape(-1, c0).max(axis=1)
         res["lane_efficiency"] = float(st[: len(st) // c0 * c0].mean() / chunk_max.mean())
@@ -290,7 +298,7 @@ def bench_missile(missile, a, log):
 
 def bench_compile_memory(a, log):
     out = {}
-    chunk = a.chunks[0]
+    chunk = a.widths[0]
     with tempfile.TemporaryDirectory() as cache:
         env = {"TMJAX_CACHE_DIR": cache}
         log("compile: cold (empty TMJAX_CACHE_DIR)")
@@ -369,13 +377,13 @@ def report(results, cm, a, machine):
         sp = r[("scipy", None, None)]
         one = r[("tmjax-1", None, None)]
         lines += [f"## {ms}: trajectories per second", ""]
-        hdr = ["N"] + [f"tmjax chunk {c}" for c in a.chunks] + [
+        hdr = ["N"] + [f"tmjax width {c}" for c in a.widths] + [
             "tmjax best", f"SciPy RK45 (on min(N, {a.scipy_n}))", "numba 1 thread", f"numba {a.threads} threads",
             f"tmjax one at a time (on {min(a.single_n, max(res['ns']))})",
             "tmjax/SciPy", "tmjax/numba-1", f"tmjax/numba-{a.threads}", "tmjax vec/one-at-a-time"]
         lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
         for n in res["ns"]:
-            tm = [r[("tmjax", c, n)] for c in a.chunks]
+            tm = [r[("tmjax", c, n)] for c in a.widths]
             best = max(tm)
             n1, npar = r[("numba-1", None, n)], r[("numba-p", None, n)]
             vals = [n, *tm, best, sp, n1, npar, one, best / sp, best / n1, best / npar, best / one]
@@ -383,13 +391,13 @@ def report(results, cm, a, machine):
             for name, v in zip(hdr[1:], vals[1:], strict=True):
                 rows.append(dict(section="throughput", missile=ms, contender=name, n=n, metric="traj/s" if "/" not in name else "ratio", value=v))
         cr = res["cpu_rates"]
-        chdr = ["N"] + [f"tmjax chunk {c}" for c in a.chunks] + [
+        chdr = ["N"] + [f"tmjax width {c}" for c in a.widths] + [
             "SciPy RK45", "numba 1 thread", "tmjax one at a time", "tmjax/SciPy", "tmjax/numba-1", "tmjax vec/one-at-a-time"]
         lines += ["", f"### {ms}: trajectories per CPU-second (this process, all threads; waiting for a core "
                   "on the shared machine is not counted)", "",
                   "| " + " | ".join(chdr) + " |", "|" + "---|" * len(chdr)]
         for n in res["ns"]:
-            tm = [cr[("tmjax", c, n)] for c in a.chunks]
+            tm = [cr[("tmjax", c, n)] for c in a.widths]
             best = max(tm)
             csp, cn1, cone = cr[("scipy", None, None)], cr[("numba-1", None, n)], cr[("tmjax-1", None, None)]
             vals = [n, *tm, csp, cn1, cone, best / csp, best / cn1, best / cone]
@@ -402,11 +410,12 @@ def report(results, cm, a, machine):
             f"SciPy and tmjax-one-at-a-time rates are measured once on their first cases (per-trajectory cost "
             f"does not depend on N) and repeated in every row. tmjax one at a time = `jax.jit` of the "
             f"per-case program (`tmjax.api._case_outputs`, no vmap), one call per case. "
-            f"Chunk sizes {a.chunks} give identical results: {res.get('chunk_identical', '-')} (max relative "
-            f"difference of max_speed {_fmt(res.get('chunk_max_rel_diff'))}); one at a time vs "
+            f"{res.get('chunk_compare', 'Chunk sizes')} give bit-identical outputs: {res.get('chunk_identical', '-')}; "
+            f"vector widths {a.widths}: max relative difference of max_speed {_fmt(res.get('width_max_rel_diff'))} "
+            f"(another width is another compiled program); one at a time vs "
             f"vectorised, max relative difference of max_speed: {_fmt(res.get('single_max_rel_diff'))}; numba prange results "
             f"identical to 1 thread: {res.get('numba_parallel_identical', '-')}. Cases not ending in an impact: {res['not_ok']}. "
-            f"Lane efficiency of the vectorised loop (mean accepted steps / mean over chunks of {a.chunks[0]} of the "
+            f"Lane efficiency of the vectorised loop (mean accepted steps / mean over batches of {a.widths[0]} of the "
             f"largest; a vmapped while loop runs until its slowest case ends): {_fmt(res.get('lane_efficiency'))}.",
             "",
             f"### {ms}: accuracy against tmjax at rtol = atol = 1e-12 (relative errors), accepted steps",
@@ -444,7 +453,7 @@ def report(results, cm, a, machine):
             *([f"| numba, cold (empty NUMBA_CACHE_DIR) | {nc['first']:.2f} | {nc['steady']:.4f} | {nc['first'] - nc['steady']:.2f} | - |"]
               if "numba_cold" in cm else []),
             "",
-            f"## Peak memory of tmjax vs N (pipe12, chunk {a.chunks[0]}, one subprocess per N)",
+            f"## Peak memory of tmjax vs N (pipe12, width {a.widths[0]}, one subprocess per N)",
             "",
             "| N | peak RSS after compile MB | peak RSS after the run MB | run s |",
             "|---|---|---|---|",
@@ -471,10 +480,10 @@ def targets(results, cm, a, rows):
     res = results[0]
     r = res["rates"]
     n_t = 4096 if 4096 in res["ns"] else max(res["ns"])
-    best = max(r[("tmjax", c, n_t)] for c in a.chunks)
+    best = max(r[("tmjax", c, n_t)] for c in a.widths)
     sp, n1, npar = r[("scipy", None, None)], r[("numba-1", None, n_t)], r[("numba-p", None, n_t)]
     cr = res["cpu_rates"]
-    cbest = max(cr[("tmjax", c, n_t)] for c in a.chunks)
+    cbest = max(cr[("tmjax", c, n_t)] for c in a.widths)
     csp, cn1 = cr[("scipy", None, None)], cr[("numba-1", None, n_t)]
     add(f"tmjax >= 500x SciPy RK45 loop (N = {n_t}; met on CPU time)", cbest / csp, cbest / csp >= 500,
         f"CPU time {cbest / csp:.0f}x ({cbest:.0f} vs {csp:.1f} traj/cpu-s); wall {best / sp:.0f}x ({best:.0f} vs {sp:.1f} traj/s)")
@@ -488,7 +497,7 @@ def targets(results, cm, a, rows):
         add("cold compile <= 15 s", cold, cold <= 15, f"{cold:.1f} s")
         add("warm compile (persistent cache) <= 3 s", warm, warm <= 3, f"{warm:.1f} s")
         mem = cm["memory"]
-        big = [n for n in sorted(mem) if n >= 4 * a.chunks[0]]
+        big = [n for n in sorted(mem) if n >= 4 * a.widths[0]]
         if len(big) >= 2:
             growth = mem[big[-1]]["peak_mb"] - mem[big[0]]["peak_mb"]
             add(f"peak memory flat in N beyond one chunk (N {big[0]} -> {big[-1]})", growth, growth <= 50,
@@ -504,7 +513,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=lambda s: [int(x) for x in s.split(",")], default=[1, 64, 1024, 4096, 16384])
     p.add_argument("--car-max-n", type=int, default=4096, help="largest N for the car (0: skip the car)")
-    p.add_argument("--chunks", type=lambda s: [int(x) for x in s.split(",")], default=[64, 256])
+    p.add_argument("--widths", type=lambda s: [int(x) for x in s.split(",")], default=[64, 256],
+                   help="SolverSettings.vector_width values (the first is the one the ratios use)")
     p.add_argument("--rtol", type=float, default=1e-6)
     p.add_argument("--atol", type=float, default=None, help="default: rtol")
     p.add_argument("--threads", type=int, default=2, help="numba prange threads")
@@ -525,7 +535,7 @@ def main(argv=None):
         return 0
     a.atol = a.rtol if a.atol is None else a.atol
     if a.smoke:
-        a.n, a.chunks, a.scipy_n, a.single_n, a.acc_n, a.cross_n = [1, 8], [4], 2, 2, 4, 1
+        a.n, a.widths, a.scipy_n, a.single_n, a.acc_n, a.cross_n = [1, 8], [4], 2, 2, 4, 1
         a.car_max_n = 0  # the car runs the same code; skipped to keep CI under 2 minutes
     t0 = time.perf_counter()
 

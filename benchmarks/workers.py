@@ -12,7 +12,8 @@ largest difference):
   one ``jax.pmap`` (``--xla-impl pmap``, default) or one sharded ``jax.jit`` over a
   1-D device mesh (``--xla-impl jit``) of the same per-case program (``tmjax.api``'s
   vmapped ``_case_outputs``). Each device gets a vmapped chunk of ``--chunk-size`` cases,
-  so the per-device batch width is the same as in the other two modes.
+  so the per-device batch width is the same as in the other two modes (where
+  ``--chunk-size`` is also ``SolverSettings.vector_width``).
 
 Worker processes run the very same compiled program as one process, so their results must
 be bit-identical (the exit status checks it); the XLA-device program is compiled
@@ -73,7 +74,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap"):
     if len(devices) != ndev:
         raise RuntimeError(f"{len(jax.devices())} XLA devices, need {ndev}: set XLA_FLAGS="
                            f"--xla_force_host_platform_device_count={ndev} before JAX starts")
-    settings = SolverSettings()
+    settings = SolverSettings(vector_width=chunk)
     t0 = time.perf_counter()
     frame = normalise_cases(cs)
     names = [k for k in OUTPUT_COLUMNS if k != "status"]
@@ -149,6 +150,7 @@ def main(argv=None):
     from tmjax.batch import run_sweep
 
     modes = a.modes.split(",")
+    solver = dict(vector_width=a.chunk_size)  # the chunk is exactly one vmapped batch, as on the XLA devices
     cs = cases(a.n)
     rows, results = [], {}
 
@@ -159,13 +161,13 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         # one process always runs: the reference every mode is checked against
         t, c = time.perf_counter(), cpu()
-        results["1 process"] = run_sweep(cs, Path(tmp) / "w1.parquet", chunk_size=a.chunk_size, workers=1,
+        results["1 process"] = run_sweep(cs, Path(tmp) / "w1.parquet", chunk_size=a.chunk_size, workers=1, settings_kwargs=solver,
                                          progress=False)
         rows.append(("1 process", time.perf_counter() - t, cpu() - c, ""))
         if "workers" in modes:
             t, c = time.perf_counter(), cpu()
             label = f"{a.workers} workers"
-            results[label] = run_sweep(cs, Path(tmp) / "wN.parquet", chunk_size=a.chunk_size, workers=a.workers,
+            results[label] = run_sweep(cs, Path(tmp) / "wN.parquet", chunk_size=a.chunk_size, workers=a.workers, settings_kwargs=solver,
                                        progress=False)
             rows.append((label, time.perf_counter() - t, cpu() - c, ""))
         if "xla" in modes:

@@ -25,6 +25,7 @@ def test_throughput_benchmark_smoke(tmp_path):
     for heading in ("trajectories per second", "accuracy against tmjax", "Compile time", "Peak memory", "Targets"):
         assert heading in md, heading
     assert "Cases not ending in an impact: {'tmjax': 0, 'numba': 0, 'scipy': 0}" in md
+    assert "give bit-identical outputs: True" in md  # chunk size never changes a bit
     csv = (tmp_path / "throughput.csv").read_text().splitlines()
     assert csv[0] == "section,missile,contender,n,metric,value" and len(csv) > 20
     assert md.strip() in out.stdout

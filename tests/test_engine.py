@@ -141,18 +141,32 @@ def test_rotation_about_vertical_rotates_answer_analytic():
 
 def test_batch_equals_single_runs_and_chunk_invariance():
     """self: simulate of N cases equals N single runs bit-for-bit, whatever the chunk size,
-    the case order and the padding (explicit 3x3 arithmetic and a minimum batch width of 4
-    keep the compiled arithmetic identical)."""
+    the case order and the padding: every chunk runs in sub-batches of exactly
+    ``vector_width`` lanes, so the compiled arithmetic never changes (chunk 64 vs 256 used
+    to differ in the last bit of max_speed when the chunk was the vector width)."""
     rng = np.random.default_rng(0)
     cases = [dict(BASE, yaw=float(rng.uniform(0, 360)), pitch=float(rng.uniform(-60, 60)),
                   q0=float(rng.uniform(-3, 3)), z0=float(rng.uniform(2, 30))) for _ in range(5)]
     batch = tmjax.simulate(cases, chunk_size=4)
     single = pd.concat([tmjax.simulate([c], chunk_size=1) for c in cases], ignore_index=True)
     rev = tmjax.simulate(cases[::-1], chunk_size=3).iloc[::-1].reset_index(drop=True)
-    wide = tmjax.simulate(cases, chunk_size=8)
-    for col in ("max_speed", "range", "impact_time", "max_height"):
+    wide = tmjax.simulate(cases, chunk_size=256)
+    # a narrow vector width: chunks of 5 run as two sub-batches of 4 (the last padded)
+    narrow = SolverSettings(vector_width=4)
+    sub = tmjax.simulate(cases, chunk_size=5, settings=narrow)
+    sub_single = pd.concat([tmjax.simulate([c], chunk_size=1, settings=narrow) for c in cases], ignore_index=True)
+    for col in ("max_speed", "range", "impact_time", "max_height", "impact_speed", "height_at_max_speed"):
         for other in (single, rev, wide):
             assert np.array_equal(batch[col].to_numpy(), other[col].to_numpy()), col
+        assert np.array_equal(sub[col].to_numpy(), sub_single[col].to_numpy()), col
+        # another width is another compiled program: equal to rounding, not to the bit
+        assert np.allclose(sub[col].to_numpy(), batch[col].to_numpy(), rtol=1e-9, atol=1e-9), col
+
+
+def test_vector_width_is_validated():
+    for bad in (0, -3, 2.5, True, "64"):
+        with pytest.raises(ValueError, match="vector_width"):
+            SolverSettings(vector_width=bad)
 
 
 def test_tolerance_convergence():

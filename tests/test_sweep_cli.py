@@ -97,6 +97,14 @@ def test_cli_exit_codes(tmp_path, capsys):
     assert main(["sweep", str(bad_solver), "-q"]) == 2  # was an uncaught TypeError (exit 1)
     err = capsys.readouterr().err
     assert "rtoll" in err and len(err.strip().splitlines()) == 1
+    width = _spec(tmp_path, '[base]\nmissile = "pipe12"\n[solver]\nvector_width = 0')
+    assert main(["sweep", str(width), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "vector_width" in err and len(err.strip().splitlines()) == 1
+    good = _spec(tmp_path, '[base]\nmissile = "pipe12"')
+    for flag in ("--chunk-size", "--workers"):
+        assert main(["sweep", str(good), flag, "0", "-q"]) == 2
+        assert flag in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
     assert exc.value.code == 0

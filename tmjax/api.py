@@ -1,10 +1,11 @@
 """Public API: ``simulate`` (a table of cases -> a table of results) and ``trajectory``.
 
 Cases are grouped by the columns that change the compiled program (missile, regime, dof,
-formulation, CG construction); each group runs as ``vmap``-ped chunks of fixed size
-(padded with copies of the last case), so one compilation serves any number of cases
-and memory stays flat in N. Results are independent of the chunk size and case order
-(each case's arithmetic is the same; tested).
+formulation, CG construction); each group runs as ``vmap``-ped sub-batches of exactly
+``SolverSettings.vector_width`` cases (padded with copies of the last case), so one
+compilation serves any number of cases and memory stays flat in N. Because the compiled
+program never depends on the chunk size, the case order, N or the worker count, results
+are bit-for-bit independent of all of them (tested).
 """
 
 from __future__ import annotations
@@ -43,8 +44,9 @@ OUTPUT_COLUMNS = {
     "steps": "-",
     "status": "-",
 }
-#: Smallest vmapped batch width (see :func:`simulate`); measured: widths 4, 5, 8, 16 give
-#: bit-identical results on x86-64, widths 1-3 do not.
+#: Smallest vmapped batch width of programs that run at the chunk's own width (the
+#: sensitivity programs; ``simulate`` uses ``SolverSettings.vector_width``). Measured:
+#: widths 4, 5, 8, 16 give bit-identical results on x86-64, widths 1-3 do not.
 _MIN_WIDTH = 4
 _MONITORS = ("max_speed", "max_horizontal_speed", "max_height", "max_range")
 
@@ -152,17 +154,17 @@ def _group_key(row) -> tuple:
     return tuple((k, row[k]) for k in GROUP_FIELDS)
 
 
-def padded_batches(frame: pd.DataFrame, chunk_size: int):
-    """Cut normalised cases into compiled-program groups and fixed-width padded chunks.
+def padded_batches(frame: pd.DataFrame, chunk_size: int, *, width: int | None = None):
+    """Cut normalised cases into compiled-program groups and padded chunks.
 
     Yields ``(group, target_rows, batch, n)``: the static group fields (plus
     ``default_mass``: the catalogue mass is used unless the case gives one), the frame rows
-    of the chunk, the numeric case fields as arrays of width max(chunk_size, _MIN_WIDTH)
-    (padded with copies of the last case), and the number of real cases. Batches narrower
-    than _MIN_WIDTH compile to different (scalar) vector code whose last bits differ;
-    padding keeps results bit-identical across chunk sizes 4 .. 16 (tested). Wider
-    programs can still round differently: chunk 64 vs 256 differ in the last bit of
-    max_speed in 20 of 256 pipe cases (benchmarks/throughput.py).
+    of a chunk of at most ``chunk_size`` cases, the numeric case fields as NumPy arrays
+    padded with copies of the last case, and the number of real cases. With ``width``
+    the arrays' length is the smallest multiple of ``width`` that holds the chunk (the
+    caller runs them ``width`` at a time: :func:`simulate`); without it, it is
+    max(chunk_size, _MIN_WIDTH): batches narrower than _MIN_WIDTH compile to scalar code
+    whose last bits differ.
     """
     for key, idx in frame.groupby(list(GROUP_FIELDS), sort=False).groups.items():
         idx = np.asarray(idx)
@@ -178,12 +180,11 @@ def padded_batches(frame: pd.DataFrame, chunk_size: int):
             numeric = {k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS}
             for start in range(0, len(rows), chunk_size):
                 stop = min(start + chunk_size, len(rows))
-                pad = max(chunk_size, _MIN_WIDTH) - (stop - start)
-                batch = {
-                    k: jnp.asarray(np.concatenate([v[start:stop], np.repeat(v[stop - 1 : stop], pad)]))
-                    for k, v in numeric.items()
-                }
-                yield group, rows[start:stop], batch, stop - start
+                n = stop - start
+                size = -(-n // width) * width if width else max(chunk_size, _MIN_WIDTH)
+                batch = {k: np.concatenate([v[start:stop], np.repeat(v[stop - 1 : stop], size - n)])
+                         for k, v in numeric.items()}
+                yield group, rows[start:stop], batch, n
 
 
 def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int = 64,
@@ -199,7 +200,8 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
         :class:`tmjax.cases.CaseError` before anything is compiled.
     settings : SolverSettings, optional
     chunk_size : int
-        Cases per vmapped call (the batch shape of the compiled program).
+        Cases per progress report (and per host-side call); it does not change the
+        arithmetic: the compiled program always has ``settings.vector_width`` lanes.
     progress : callable(n_done), optional
 
     Returns
@@ -212,12 +214,14 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
     frame = normalise_cases(cases)
     results = {name: np.full(len(frame), np.nan) for name in OUTPUT_COLUMNS if name != "status"}
     status = np.full(len(frame), Status.INVALID, dtype=int)
-    for group, target, batch, n in padded_batches(frame, chunk_size):
+    width = settings.vector_width
+    for group, target, batch, n in padded_batches(frame, chunk_size, width=width):
         fn = _compiled(tuple(sorted(group.items())), settings)
-        out = jax.device_get(fn(batch))
+        size = len(next(iter(batch.values())))
+        parts = [jax.device_get(fn({k: v[s : s + width] for k, v in batch.items()})) for s in range(0, size, width)]
         for name in results:
-            results[name][target] = np.asarray(out[name])[:n]
-        status[target] = np.asarray(out["status"])[:n]
+            results[name][target] = np.concatenate([np.asarray(p[name]) for p in parts])[:n]
+        status[target] = np.concatenate([np.asarray(p["status"]) for p in parts])[:n]
         if progress is not None:
             progress(n)
     df = frame.copy()

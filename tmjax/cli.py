@@ -14,6 +14,10 @@ from pathlib import Path
 def _cmd_sweep(args) -> int:
     from .sweep import expand_spec, load_spec, spec_hash
 
+    for name in ("chunk_size", "workers"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise ValueError(f"--{name.replace('_', '-')} {value}: must be an integer >= 1")
     spec = load_spec(args.spec)
     cases = expand_spec(spec)
     solver = dict(spec.get("solver", {}))
@@ -130,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: one per core, at most one per chunk; "
                         "measured 1.58x faster than one process on 2 cores, benchmarks/workers.py)")
-    p.add_argument("--chunk-size", type=int, default=64, help="cases per vmapped chunk (default 64)")
+    p.add_argument("--chunk-size", type=int, default=64, help="cases per committed chunk (default 64; the unit of --resume and progress: "
+                   "results do not depend on it; a multiple of [solver] vector_width avoids padding)")
     p.add_argument("--resume", action="store_true", help="keep finished chunks of an interrupted run")
     p.add_argument("--scheduler", help="dask.distributed scheduler address (e.g. tcp://host:8786)")
     p.add_argument("--csv", action="store_true", help="write CSV (+ .meta.json) instead of Parquet")

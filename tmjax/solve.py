@@ -29,6 +29,8 @@ shrinks the step locally; ``dtmin`` guards against collapse (status ``"step_size
 
 from __future__ import annotations
 
+import numbers
+
 import diffrax
 import equinox as eqx
 import equinox.internal as eqxi
@@ -85,6 +87,13 @@ class SolverSettings(eqx.Module):
     samples : interpolant samples per step for maxima and the ground event
     loop : "checkpointed" (supports reverse-mode ``jax.grad`` with bounded memory) or "lax"
         (a plain ``lax.while_loop``: forward mode ``jax.jvp`` only)
+    vector_width : lanes of the compiled :func:`tmjax.simulate` program. ``simulate`` runs
+        every chunk as sub-batches of exactly this many cases (padded with copies of the
+        last case), so the chunk size never changes the compiled arithmetic. XLA compiles
+        different vector widths to different machine code (FMA contraction, reductions),
+        which changes last bits: results are bit-identical for one ``vector_width``, and
+        equal to rounding across widths. 64 is the fastest measured on the 2-core CPU
+        (``benchmarks/throughput.py``); a GPU wants thousands.
     """
 
     solver: str = eqx.field(static=True, default="tsit5")
@@ -95,6 +104,7 @@ class SolverSettings(eqx.Module):
     max_steps: int = eqx.field(static=True, default=16384)
     samples: int = eqx.field(static=True, default=8)
     loop: str = eqx.field(static=True, default="checkpointed")
+    vector_width: int = eqx.field(static=True, default=64)
 
     def __check_init__(self):
         if self.loop not in ("checkpointed", "lax"):
@@ -105,6 +115,9 @@ class SolverSettings(eqx.Module):
             raise ValueError("rtol must be in (0, 1) and atol > 0")
         if self.samples < 2:
             raise ValueError("samples must be >= 2")
+        if isinstance(self.vector_width, bool) or not isinstance(self.vector_width, numbers.Integral) \
+                or not 1 <= self.vector_width <= 1 << 20:
+            raise ValueError(f"vector_width: {self.vector_width!r}; must be an integer in [1, {1 << 20}]")
 
 
 class Solution(eqx.Module):
