@@ -5,6 +5,10 @@ Cases: the 12-in pipe base case (report Section IV-B4) with random attitude and 
 (``benchmarks/baselines.py``) integrate the same right-hand side (tested equal to
 ``SixDof.vector_field`` to 1e-12): SciPy ``solve_ivp`` (RK45, un-jitted NumPy rhs) and
 an ``@njit`` Tsit5 with tmjax's step-size control, one thread and ``prange`` threads.
+tmjax runs here with ``kink_steps=False``, the plain controller the baselines mirror, so
+that the comparison is of implementations of one algorithm; what ``kink_steps`` (the
+default) adds is measured by ``benchmarks/kink_steps.py``. Compile time and memory are
+measured on the default program (with ``kink_steps``), the one users compile.
 
 Measured in one run, on the same cases (prefixes of one seeded list) wherever N allows:
 trajectories/s of tmjax ``simulate`` (vector widths, warm: compile excluded), SciPy
@@ -83,7 +87,7 @@ def _timed(fn, min_time=1.0, max_reps=5):
 def _child(a):
     import tmjax
 
-    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.rtol, vector_width=a.child_chunk)
+    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.rtol, vector_width=a.child_chunk)  # default program (kink_steps)
     cs = CASES[a.missile](a.child_n)
     if a.child == "compile":
         import jax
@@ -178,7 +182,7 @@ def bench_missile(missile, a, log):
     ns = sorted(a.n)
     n_max = max(ns)
     cs = CASES[missile](max(n_max, a.acc_n, a.scipy_n, a.single_n))
-    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol)
+    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, kink_steps=False)
     res = dict(missile=missile, ns=ns, rates={}, cpu_rates={}, compile={}, contenders={})
     log(f"[{missile}] building {len(cs)} initial states")
     params, Y0, t_max = bl.initial_states(cs)
@@ -186,7 +190,7 @@ def bench_missile(missile, a, log):
     # ---- tmjax vectorised --------------------------------------------------------------
     tm_out = {}
     for width in a.widths:
-        sw = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=width)
+        sw = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=width, kink_steps=False)
         t = time.perf_counter()
         tmjax.simulate(cs[:width], settings=sw, chunk_size=width)
         res["compile"][f"tmjax first call, width {width} (s)"] = time.perf_counter() - t
@@ -198,7 +202,7 @@ def bench_missile(missile, a, log):
             if n == n_max:
                 tm_out[width] = df
     w0 = a.widths[0]
-    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=w0)
+    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=w0, kink_steps=False)
     tm_df = tm_out[w0]
     # the chunk size must not change a bit (the program always has vector_width lanes)
     other_chunk = 4 * w0 + 3
@@ -256,7 +260,7 @@ def bench_missile(missile, a, log):
     n_acc = min(a.acc_n, n_max)
     # dtmin 1e-12 s: at rtol 1e-12 a step across the r = r1 jump of w must shrink to
     # ~1e-11 s, below the default dtmin (1e-9 s), so ~5 % of the cases would end "step_size"
-    tight = tmjax.SolverSettings(rtol=1e-12, atol=1e-12, dtmin=1e-12)
+    tight = tmjax.SolverSettings(rtol=1e-12, atol=1e-12, dtmin=1e-12, kink_steps=False)
     log(f"[{missile}] reference: tmjax at 1e-12 on {n_acc} cases")
     t = time.perf_counter()
     ref_df = tmjax.simulate(cs[:n_acc], settings=tight, chunk_size=min(64, max(n_acc, 4)))

@@ -17,8 +17,9 @@ largest difference):
 
 Worker processes run the very same compiled program as one process, so their results must
 be bit-identical (the exit status checks it); the XLA-device program is compiled
-differently (pmap / sharded jit), so last-bit differences are reported, and more than 1e-12
-relative fails. The CPU column is the user + system time of all processes involved: on a
+differently (pmap / sharded jit), so its differences are reported: they are at the
+integration error with ``kink_steps`` (the default; rounding can flip a step-landing
+decision), and more than 1e-6 relative fails. The CPU column is the user + system time of all processes involved: on a
 machine shared with other jobs the wall times mostly measure the other jobs, while the CPU
 time shows the work each mode adds (process start-up, import, compile).
 
@@ -98,7 +99,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap"):
     dt = time.perf_counter() - t0
     failed = status != Status.OK
     for k in names:
-        if k != "steps":
+        if k not in ("steps", "rejected_steps"):
             results[k][failed] = np.nan
     df = pd.DataFrame(results)
     df["status"] = [STATUS_NAMES[int(s)] for s in status]
@@ -114,11 +115,11 @@ def _xla_child(args):
 
 
 def _compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[bool, float]:
-    """(all compared columns identical, largest relative difference of the numeric ones)."""
+    """(all compared columns identical, largest relative difference of the numeric outputs)."""
     same, worst = True, 0.0
     for c in COMPARED:
         x, y = a[c].to_numpy(), b[c].to_numpy()
-        if c == "status":
+        if c in ("status", "steps"):  # labels and counts: equal or not
             same &= bool(np.array_equal(x, y))
             continue
         x, y = x.astype(float), y.astype(float)
@@ -204,12 +205,14 @@ def main(argv=None):
         rate = a.n / dt
         print(f"| {label} | {dt:.1f} | {rate:.1f} | {rate / base_rate:.2f}x | {dc:.1f} | {same} | {worst:.1e} | {note} |")
     # worker processes run the very same compiled program: bit-identical by construction.
-    # XLA devices run a differently compiled (pmap/sharded) program: last-bit differences
-    # are possible; more than 1e-12 relative would be a bug.
+    # XLA devices run a differently compiled (pmap/sharded) program: its rounding differs,
+    # and with kink_steps (the default) rounding can flip a step-landing decision, so the
+    # outputs agree to the integration error (rtol 1e-8: ~1e-7), not to rounding; more
+    # than 1e-6 relative would be a bug.
     print(f"\nidentical results: {bit_identical}")
     if "xla" in modes:
         print(f"XLA devices: max relative difference to 1 process {worst_xla:.1e}")
-    return 0 if bit_identical and worst_xla <= 1e-12 else 1
+    return 0 if bit_identical and worst_xla <= 1e-6 else 1
 
 
 if __name__ == "__main__":

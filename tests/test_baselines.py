@@ -103,7 +103,8 @@ def test_solvers_agree_with_tmjax():
         for _ in range(3)
     ]
     tol = 1e-8
-    df = tmjax.simulate(cases, settings=tmjax.SolverSettings(rtol=tol, atol=tol), chunk_size=4)
+    # the plain controller, which the numba loop mirrors (kink_steps is not ported to it)
+    df = tmjax.simulate(cases, settings=tmjax.SolverSettings(rtol=tol, atol=tol, kink_steps=False), chunk_size=4)
     params, Y0, t_max = bl.initial_states(cases)
     batch = bl.solve_numba_batch(params, Y0, tol, tol, t_max)
     batch_par = bl.solve_numba_batch(params, Y0, tol, tol, t_max, parallel=True, threads=2)

@@ -29,3 +29,12 @@ def test_throughput_benchmark_smoke(tmp_path):
     csv = (tmp_path / "throughput.csv").read_text().splitlines()
     assert csv[0] == "section,missile,contender,n,metric,value" and len(csv) > 20
     assert md.strip() in out.stdout
+
+
+@pytest.mark.slow
+def test_kink_steps_benchmark_smoke(tmp_path):
+    """benchmarks/kink_steps.py --smoke: both controller modes run and the table is written."""
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kink_steps.py"), "--smoke", "--out", str(tmp_path)],
+                   capture_output=True, text=True, check=True, timeout=900)
+    rows = [line for line in (tmp_path / "kink_steps.md").read_text().splitlines() if line.startswith("| pipe12")]
+    assert len(rows) == 2 and all(line.rstrip().endswith("| 0 |") for line in rows)  # every case ok

@@ -155,12 +155,42 @@ def test_batch_equals_single_runs_and_chunk_invariance():
     narrow = SolverSettings(vector_width=4)
     sub = tmjax.simulate(cases, chunk_size=5, settings=narrow)
     sub_single = pd.concat([tmjax.simulate([c], chunk_size=1, settings=narrow) for c in cases], ignore_index=True)
+    # the plain controller at both widths
+    plain = tmjax.simulate(cases, settings=SolverSettings(kink_steps=False))
+    plain_sub = tmjax.simulate(cases, settings=SolverSettings(kink_steps=False, vector_width=4))
     for col in ("max_speed", "range", "impact_time", "max_height", "impact_speed", "height_at_max_speed"):
         for other in (single, rev, wide):
             assert np.array_equal(batch[col].to_numpy(), other[col].to_numpy()), col
         assert np.array_equal(sub[col].to_numpy(), sub_single[col].to_numpy()), col
-        # another width is another compiled program: equal to rounding, not to the bit
-        assert np.allclose(sub[col].to_numpy(), batch[col].to_numpy(), rtol=1e-9, atol=1e-9), col
+        # another width is another compiled program. With the plain controller its rounding
+        # differences stay at rounding level; kink_steps decides at nearly every step whether
+        # to land on a predicted kink, so rounding can change the step sequence and the
+        # widths agree to the integration error (rtol 1e-8 -> ~1e-7), not to rounding
+        assert np.allclose(plain_sub[col].to_numpy(), plain[col].to_numpy(), rtol=1e-9, atol=1e-9), col
+        assert np.allclose(sub[col].to_numpy(), batch[col].to_numpy(), rtol=1e-6, atol=1e-6), col
+
+
+def test_kink_steps_fewer_steps_same_answer():
+    """self: landing steps on the tables' kinks (default) against the plain controller.
+
+    Random tumbling pipes cross a table node every few degrees of attitude; the car case
+    flies in its symmetry plane (fold distances at rounding level, which must not be taken
+    for crossings: that once collapsed the step size to dtmin). Both modes must end ok,
+    agree to the integration error, and kink_steps must attempt fewer steps on the pipes.
+    """
+    rng = np.random.default_rng(3)
+    pipes = [dict(BASE, yaw=float(rng.uniform(0, 360)), pitch=float(rng.uniform(-60, 60)),
+                  q0=float(rng.uniform(-3, 3)), r0=float(rng.uniform(-3, 3))) for _ in range(3)]
+    car = dict(missile="car", z0=131.23 * FOOT, u0=0.0, w0=0.0, xtc0=-527.5 * FOOT, ytc0=0.0,
+               formulation="jpl1978")
+    cases = [*pipes, car]
+    on = tmjax.simulate(cases, settings=SolverSettings(vector_width=4))
+    off = tmjax.simulate(cases, settings=SolverSettings(vector_width=4, kink_steps=False))
+    assert (on["status"] == "ok").all() and (off["status"] == "ok").all()
+    for col in ("max_speed", "range", "max_height", "impact_time", "impact_speed"):
+        assert np.allclose(on[col], off[col], rtol=2e-5), col
+    attempted = lambda df: (df["steps"] + df["rejected_steps"])[:3].sum()  # noqa: E731
+    assert attempted(on) < 0.9 * attempted(off), (attempted(on), attempted(off))
 
 
 def test_vector_width_is_validated():

@@ -42,8 +42,11 @@ OUTPUT_COLUMNS = {
     "x_impact": "m",
     "y_impact": "m",
     "steps": "-",
+    "rejected_steps": "-",
     "status": "-",
 }
+#: step counts: kept for failed cases (diagnostics), all other outputs are NaN there
+_COUNTS = ("steps", "rejected_steps")
 #: Smallest vmapped batch width of programs that run at the chunk's own width (the
 #: sensitivity programs; ``simulate`` uses ``SolverSettings.vector_width``). Measured:
 #: widths 4, 5, 8, 16 give bit-identical results on x86-64, widths 1-3 do not.
@@ -109,6 +112,12 @@ def _monitors(model):
     return monitors, companions, height
 
 
+def _kink_distances(model):
+    """Signed distances to the wind's discontinuities and all kinks of the vector field
+    (for ``SolverSettings.kink_steps``)."""
+    return lambda t, y: jnp.concatenate([model.discontinuities(t, y), model.kinks(t, y)])
+
+
 def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=None):
     model, y0 = build_model(params, group)
     monitors, companions, height = _monitors(model)
@@ -121,6 +130,7 @@ def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=Non
         monitors=monitors,
         companions=companions,
         save_ts=save_ts,
+        kinks=_kink_distances(model) if settings.kink_steps else None,
     )
     return model, sol
 
@@ -139,6 +149,7 @@ def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
     out["x_impact"] = x[0]
     out["y_impact"] = x[1]
     out["steps"] = sol.accepted
+    out["rejected_steps"] = sol.steps - sol.accepted
     out["status"] = sol.status
     return out
 
@@ -227,7 +238,7 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
     df = frame.copy()
     failed = status != Status.OK
     for name, values in results.items():
-        if name != "steps":
+        if name not in _COUNTS:
             values[failed] = np.nan
         df[name] = values
     df["status"] = [STATUS_NAMES[int(s)] for s in status]

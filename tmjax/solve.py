@@ -87,12 +87,20 @@ class SolverSettings(eqx.Module):
     samples : interpolant samples per step for maxima and the ground event
     loop : "checkpointed" (supports reverse-mode ``jax.grad`` with bounded memory) or "lax"
         (a plain ``lax.while_loop``: forward mode ``jax.jvp`` only)
+    kink_steps : choose step sizes around the vector field's kinks (table nodes, the wind's
+        profile switch at z = alpha) and discontinuities (r = r1, r0): land steps on the
+        predicted crossings and retry a rejected straddling step as the one ending at its
+        crossing (``kinks`` in :func:`integrate`). Same accuracy, fewer steps: 21-30 %
+        fewer attempted steps at rtol <= 1e-7 (pipe and car; ``benchmarks/kink_steps.py``),
+        but at rtol 1e-6 its one extra wind evaluation per step does not pay.
+        False: the plain PID controller (the control of ``benchmarks/baselines.py``).
     vector_width : lanes of the compiled :func:`tmjax.simulate` program. ``simulate`` runs
         every chunk as sub-batches of exactly this many cases (padded with copies of the
         last case), so the chunk size never changes the compiled arithmetic. XLA compiles
         different vector widths to different machine code (FMA contraction, reductions),
-        which changes last bits: results are bit-identical for one ``vector_width``, and
-        equal to rounding across widths. 64 is the fastest measured on the 2-core CPU
+        which changes last bits: results are bit-identical for one ``vector_width``;
+        across widths they agree to rounding with the plain controller and to the
+        integration error with ``kink_steps`` (rounding can flip a landing decision). 64 is the fastest measured on the 2-core CPU
         (``benchmarks/throughput.py``); a GPU wants thousands.
     """
 
@@ -104,6 +112,7 @@ class SolverSettings(eqx.Module):
     max_steps: int = eqx.field(static=True, default=16384)
     samples: int = eqx.field(static=True, default=8)
     loop: str = eqx.field(static=True, default="checkpointed")
+    kink_steps: bool = eqx.field(static=True, default=True)
     vector_width: int = eqx.field(static=True, default=64)
 
     def __check_init__(self):
@@ -115,6 +124,8 @@ class SolverSettings(eqx.Module):
             raise ValueError("rtol must be in (0, 1) and atol > 0")
         if self.samples < 2:
             raise ValueError("samples must be >= 2")
+        if not isinstance(self.kink_steps, bool):
+            raise ValueError(f"kink_steps: {self.kink_steps!r}; must be true or false")
         if isinstance(self.vector_width, bool) or not isinstance(self.vector_width, numbers.Integral) \
                 or not 1 <= self.vector_width <= 1 << 20:
             raise ValueError(f"vector_width: {self.vector_width!r}; must be an integer in [1, {1 << 20}]")
@@ -150,6 +161,14 @@ class Solution(eqx.Module):
     second_peak: object = None
 
 
+#: a step landed on a predicted kink ends this fraction of its length past it, so that
+#: the kink lies in the step's last sliver (error ~ fraction^2), not just ahead of it
+_KINK_OVERSHOOT = 1e-3
+#: changes of a signed kink distance (deg, m or unit-vector components) at or below this
+#: over a step are rounding noise, not a crossing
+_KINK_NOISE = 1e-12
+
+
 def _all_finite(tree):
     leaves = jax.tree.leaves(tree)
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
@@ -172,6 +191,7 @@ def integrate(
     norm=None,
     switches=None,
     on_switch=None,
+    kinks=None,
     record_states=False,
     impact_time_tolerance=None,
 ) -> Solution:
@@ -194,6 +214,16 @@ def integrate(
         and the solver restarts there. Without it such discontinuities are handled by
         step rejection only (the default for :func:`tmjax.simulate`).
     on_switch : callable (t, y, j, sign_before) -> y, applied at a crossing of switch j
+    kinks : optional callable (t, y) -> (s,) signed distances to surfaces where the vector
+        field is discontinuous or kinked (table nodes, profile switches), used only to
+        choose step sizes (no event location, no restart): a *rejected* trial step whose
+        end lies across a surface from its start is retried as the step that ends where
+        the surface is crossed (linear estimate between the two signed distances), instead
+        of by the controller's order-5 shrink. The linearly interpolated tables kink the
+        moments at every node; a step straddling one has an error ~ h^2 that the order-5
+        shrink needs up to 8 rejections to clear (``benchmarks/throughput.py``, README).
+        Correctness never depends on it: every step is still accepted only by the error
+        test, and a missed crossing (two in one step) falls back to the controller.
     impact_time_tolerance : optional [s]; an accepted step that ends with the estimated
         time to impact -z/(dz/dt) below it ends the flight there, *above* the ground
         (``t_final``, ``y_final`` are that state: the caller maps it to z = 0).
@@ -264,6 +294,8 @@ def integrate(
             for key, v in shapes.items()
         }
         carry0["t1"] = tnext
+    if kinks is not None:
+        carry0["kink_g"] = jax.lax.stop_gradient(kinks(t0, y0))  # signed distances at the current state
     if switches is not None:
         # The side of each switch surface is carried, not recomputed from g(t, y): after a
         # restart at a crossing, g(t_cross) is O(rounding) and its recomputed sign may
@@ -396,6 +428,35 @@ def integrate(
         )
         keep = keep & finite
         tnext_new = jnp.minimum(tnext_new, t_max)
+        if kinks is not None:
+            # (1) retry a rejected step that straddles a kink as the step that ends there
+            # step-size choices carry no derivative (as the controller's stop_gradient on the
+            # error); without it the unselected infinite branch makes reverse mode NaN
+            g_start, g_end = carry["kink_g"], jax.lax.stop_gradient(kinks(t1, y1_safe))
+            h = jax.lax.stop_gradient(t1 - t)
+            # a distance that only moves at rounding level (a body flying exactly in a
+            # symmetry plane has a fold distance of +-1e-17) crosses nothing
+            moving = jnp.abs(g_end - g_start) > _KINK_NOISE
+            across = moving & ((g_start > 0.0) != (g_end > 0.0))
+            fraction = jnp.min(jnp.where(across, g_start / jnp.where(across, g_start - g_end, 1.0), jnp.inf))
+            # only within the controller's own range of shrink factors: a crossing closer to
+            # the start than factormin is left in a sliver whose error ~ fraction^2 is small
+            # (never shrinking faster than the controller keeps steps from collapsing where
+            # a distance hovers at zero); one beyond its safety factor is cut off anyway
+            retry = ~keep & finite & (fraction >= controller.factormin) & (fraction <= controller.safety)
+            tnext_new = jnp.where(retry, t + fraction * h, tnext_new)
+            # (2) after an accepted step, cut the controller's growth so that the next step
+            # lands just past the nearest kink ahead (each distance extrapolated at this
+            # step's mean rate). Landing never shortens a step below the one just taken:
+            # where a distance touches zero tangentially (alpha peaking at a table node) the
+            # predicted crossing halves at every step and landings would collapse the step
+            # size; kinks closer than that are left to (1).
+            rate = (g_end - g_start) / h
+            ahead = jnp.where(moving & (rate * g_end < 0.0), -g_end / jnp.where(rate == 0.0, 1.0, rate), jnp.inf)
+            nearest = jnp.min(jnp.where(ahead >= h, ahead, jnp.inf))
+            land = keep & (nearest < tnext_new - t1)
+            tnext_new = jnp.where(land, jnp.minimum(t1 + nearest * (1.0 + _KINK_OVERSHOOT), t_max), tnext_new)
+            kink_g = jnp.where(keep, g_end, g_start)
 
         # ---- dense output inside the accepted step ------------------------------------
         interp = solver.interpolation_cls(t0=t, t1=t1, **dense_info)
@@ -457,7 +518,7 @@ def integrate(
             y_end = _where(cross, y_cross, y_end)
         mx = step_maxima(carry, keep & ~hit if deferred else keep, t, y, h, ts, ys, interp, t_end, y_end)
         maxima, argmax_time, at_max = mx["maxima"], mx["argmax_time"], mx["at_max"]
-        records = {}
+        records = {} if kinks is None else {"kink_g": kink_g}
         if record_states:
             end_better, use_vertex, y_vertex, y_sample = mx["end_better"], mx["use_vertex"], mx["y_vertex"], mx["y_sample"]
             shift_raw, i, best, v_step, t_step, improve = (
@@ -481,7 +542,7 @@ def integrate(
             second = jnp.where(candidate & ~same_peak & ~higher, jnp.maximum(second, v_step), second)
             p_time = jnp.where(candidate & higher, t_step, p_time)
             p_val = jnp.where(candidate & higher, v_step, p_val)
-            records = dict(
+            records.update(
                 state_at_max=per_k(improve, state_step, carry["state_at_max"]),
                 max_kind=jnp.where(improve, kind_step, carry["max_kind"]),
                 peak_value=p_val,
