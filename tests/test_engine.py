@@ -193,6 +193,24 @@ def test_kink_steps_fewer_steps_same_answer():
     assert attempted(on) < 0.9 * attempted(off), (attempted(on), attempted(off))
 
 
+@pytest.mark.slow
+def test_kink_steps_near_the_wind_jump_regression():
+    """self (regression): Table 4-6 run 13 (a tumbling plank) at rtol 1e-10. When the
+    wind's jumps at r1, r0 were among the landing targets, the step size collapsed to
+    dtmin there (status step_size); it must end ok and agree with the plain controller."""
+    from tmjax.validate import report_cases
+
+    case = next(r["case"] for r in report_cases(("4-6",))
+                if r["run"] == 13 and r["primary"] and r["formulation"] == "jpl1978")
+    tight = dict(rtol=1e-10, atol=1e-10, vector_width=4)
+    on = tmjax.simulate([case], settings=SolverSettings(**tight)).iloc[0]
+    off = tmjax.simulate([case], settings=SolverSettings(**tight, kink_steps=False)).iloc[0]
+    assert on["status"] == "ok" and off["status"] == "ok"
+    for col in ("range", "max_speed", "impact_time"):
+        assert on[col] == pytest.approx(off[col], rel=1e-4), col
+    assert on["steps"] + on["rejected_steps"] < off["steps"] + off["rejected_steps"]
+
+
 def test_vector_width_is_validated():
     for bad in (0, -3, 2.5, True, "64"):
         with pytest.raises(ValueError, match="vector_width"):

@@ -192,6 +192,9 @@ def test_sweep_writes_metadata_and_histories(tmp_path):
     assert main(["sweep", str(spec), "-o", str(out), "-q", "--histories", "1"]) == 0
     meta = json.loads(pq.read_schema(out).metadata[b"tmjax"])
     assert meta["units"]["max_speed"] == "m/s" and "spec_sha256_16" in meta
+    # the effective settings, defaults included (not only the spec's [solver] keys)
+    assert meta["solver_settings"]["kink_steps"] is True and meta["solver_settings"]["vector_width"] == 64
+    assert meta["solver_settings"]["rtol"] == 1e-8 and meta["units"]["rejected_steps"] == "-"
     hist = pd.read_parquet(tmp_path / "r.histories.parquet")
     assert set(hist["case_index"]) == {1} and hist["z"].iloc[0] == pytest.approx(10 * FOOT)
     assert main(["sweep", str(spec), "-o", str(out), "-q", "--histories", "7"]) == 2

@@ -112,12 +112,6 @@ def _monitors(model):
     return monitors, companions, height
 
 
-def _kink_distances(model):
-    """Signed distances to the wind's discontinuities and all kinks of the vector field
-    (for ``SolverSettings.kink_steps``)."""
-    return lambda t, y: jnp.concatenate([model.discontinuities(t, y), model.kinks(t, y)])
-
-
 def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=None):
     model, y0 = build_model(params, group)
     monitors, companions, height = _monitors(model)
@@ -130,7 +124,8 @@ def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=Non
         monitors=monitors,
         companions=companions,
         save_ts=save_ts,
-        kinks=_kink_distances(model) if settings.kink_steps else None,
+        kinks=model.kinks if settings.kink_steps else None,
+        jumps=model.discontinuities if settings.kink_steps else None,
     )
     return model, sol
 

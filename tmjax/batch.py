@@ -77,6 +77,17 @@ def write_histories(cases: list[dict], indices, out: Path, *, settings_kwargs=No
     return path
 
 
+def _effective_settings(settings_kwargs: dict) -> dict:
+    """Every SolverSettings field as used (the spec's [solver] values over the defaults),
+    so a file says which controller and vector width produced it even if defaults change."""
+    import dataclasses
+
+    from .solve import SolverSettings
+
+    settings = SolverSettings(**settings_kwargs)
+    return {f.name: getattr(settings, f.name) for f in dataclasses.fields(SolverSettings)}
+
+
 def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=64, workers=None,
               resume=False, scheduler=None, metadata=None, progress=True, fmt="parquet") -> pd.DataFrame:
     """Run ``cases`` chunk by chunk into ``out`` (see the module docstring); return all rows."""
@@ -133,7 +144,7 @@ def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=
         bar.close()
     result = pd.concat([pd.read_parquet(p) for p in names], ignore_index=True)
     units = {f.name: f.unit for f in FIELDS} | OUTPUT_COLUMNS
-    meta = {"tmjax_version": __version__, "solver_settings": settings_kwargs, "units": units,
+    meta = {"tmjax_version": __version__, "solver_settings": _effective_settings(settings_kwargs), "units": units,
             **(metadata or {})}
     if fmt == "csv":
         tmp = out.with_suffix(out.suffix + ".tmp")

@@ -87,12 +87,13 @@ class SolverSettings(eqx.Module):
     samples : interpolant samples per step for maxima and the ground event
     loop : "checkpointed" (supports reverse-mode ``jax.grad`` with bounded memory) or "lax"
         (a plain ``lax.while_loop``: forward mode ``jax.jvp`` only)
-    kink_steps : choose step sizes around the vector field's kinks (table nodes, the wind's
-        profile switch at z = alpha) and discontinuities (r = r1, r0): land steps on the
-        predicted crossings and retry a rejected straddling step as the one ending at its
+    kink_steps : choose step sizes around the vector field's kinks (table nodes and folds,
+        the wind's profile switch at z = alpha; not the wind's jumps at r = r1, r0, which
+        stay with the controller): land steps on the predicted crossings and retry a rejected straddling step as the one ending at its
         crossing (``kinks`` in :func:`integrate`). Same accuracy, fewer steps: 21-30 %
-        fewer attempted steps at rtol <= 1e-7 (pipe and car; ``benchmarks/kink_steps.py``),
-        but at rtol 1e-6 its one extra wind evaluation per step does not pay.
+        fewer attempted steps and 1.2-1.65x the rate at rtol <= 1e-7 (pipe and car;
+        ``benchmarks/kink_steps.py``); at rtol 1e-6 its one extra wind evaluation per
+        step about cancels the saving.
         False: the plain PID controller (the control of ``benchmarks/baselines.py``).
     vector_width : lanes of the compiled :func:`tmjax.simulate` program. ``simulate`` runs
         every chunk as sub-batches of exactly this many cases (padded with copies of the
@@ -192,6 +193,7 @@ def integrate(
     switches=None,
     on_switch=None,
     kinks=None,
+    jumps=None,
     record_states=False,
     impact_time_tolerance=None,
 ) -> Solution:
@@ -215,7 +217,7 @@ def integrate(
         step rejection only (the default for :func:`tmjax.simulate`).
     on_switch : callable (t, y, j, sign_before) -> y, applied at a crossing of switch j
     kinks : optional callable (t, y) -> (s,) signed distances to surfaces where the vector
-        field is discontinuous or kinked (table nodes, profile switches), used only to
+        field is continuous but kinked (table nodes, profile switches), used only to
         choose step sizes (no event location, no restart): a *rejected* trial step whose
         end lies across a surface from its start is retried as the step that ends where
         the surface is crossed (linear estimate between the two signed distances), instead
@@ -224,6 +226,11 @@ def integrate(
         shrink needs up to 8 rejections to clear (``benchmarks/throughput.py``, README).
         Correctness never depends on it: every step is still accepted only by the error
         test, and a missed crossing (two in one step) falls back to the controller.
+    jumps : optional callable (t, y) -> (r,) signed distances to surfaces where the vector
+        field jumps (the wind at r = r1, r0). The kink distances jump there too (the
+        attitude of the relative wind does), so a step that starts on one or crosses one
+        is left to the controller: a case released exactly on r = r1 (Table 4-2 run 9)
+        otherwise read a fake node crossing at every retry and ended at dtmin.
     impact_time_tolerance : optional [s]; an accepted step that ends with the estimated
         time to impact -z/(dz/dt) below it ends the flight there, *above* the ground
         (``t_final``, ``y_final`` are that state: the caller maps it to z = 0).
@@ -296,6 +303,8 @@ def integrate(
         carry0["t1"] = tnext
     if kinks is not None:
         carry0["kink_g"] = jax.lax.stop_gradient(kinks(t0, y0))  # signed distances at the current state
+        if jumps is not None:
+            carry0["jump_g"] = jax.lax.stop_gradient(jumps(t0, y0))
     if switches is not None:
         # The side of each switch surface is carried, not recomputed from g(t, y): after a
         # restart at a crossing, g(t_cross) is O(rounding) and its recomputed sign may
@@ -437,6 +446,11 @@ def integrate(
             # a distance that only moves at rounding level (a body flying exactly in a
             # symmetry plane has a fold distance of +-1e-17) crosses nothing
             moving = jnp.abs(g_end - g_start) > _KINK_NOISE
+            if jumps is not None:
+                # the distances are continuous along this step only if no jump lies on it
+                j_start, j_end = carry["jump_g"], jax.lax.stop_gradient(jumps(t1, y1_safe))
+                smooth = jnp.all((j_start != 0.0) & ((j_start > 0.0) == (j_end > 0.0)))
+                moving = moving & smooth
             across = moving & ((g_start > 0.0) != (g_end > 0.0))
             fraction = jnp.min(jnp.where(across, g_start / jnp.where(across, g_start - g_end, 1.0), jnp.inf))
             # only within the controller's own range of shrink factors: a crossing closer to
@@ -518,7 +532,11 @@ def integrate(
             y_end = _where(cross, y_cross, y_end)
         mx = step_maxima(carry, keep & ~hit if deferred else keep, t, y, h, ts, ys, interp, t_end, y_end)
         maxima, argmax_time, at_max = mx["maxima"], mx["argmax_time"], mx["at_max"]
-        records = {} if kinks is None else {"kink_g": kink_g}
+        records = {}
+        if kinks is not None:
+            records["kink_g"] = kink_g
+            if jumps is not None:
+                records["jump_g"] = jnp.where(keep, j_end, j_start)
         if record_states:
             end_better, use_vertex, y_vertex, y_sample = mx["end_better"], mx["use_vertex"], mx["y_vertex"], mx["y_sample"]
             shift_raw, i, best, v_step, t_step, improve = (
