@@ -182,7 +182,8 @@ def bench_missile(missile, a, log):
     ns = sorted(a.n)
     n_max = max(ns)
     cs = CASES[missile](max(n_max, a.acc_n, a.scipy_n, a.single_n))
-    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, kink_steps=False)
+    # the plain controller (kink_steps off), which the baselines mirror; one per width
+    by_width = {w: tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=w, kink_steps=False) for w in a.widths}
     res = dict(missile=missile, ns=ns, rates={}, cpu_rates={}, compile={}, contenders={})
     log(f"[{missile}] building {len(cs)} initial states")
     params, Y0, t_max = bl.initial_states(cs)
@@ -190,7 +191,7 @@ def bench_missile(missile, a, log):
     # ---- tmjax vectorised --------------------------------------------------------------
     tm_out = {}
     for width in a.widths:
-        sw = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=width, kink_steps=False)
+        sw = by_width[width]
         t = time.perf_counter()
         tmjax.simulate(cs[:width], settings=sw, chunk_size=width)
         res["compile"][f"tmjax first call, width {width} (s)"] = time.perf_counter() - t
@@ -202,7 +203,7 @@ def bench_missile(missile, a, log):
             if n == n_max:
                 tm_out[width] = df
     w0 = a.widths[0]
-    settings = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol, vector_width=w0, kink_steps=False)
+    settings = by_width[w0]
     tm_df = tm_out[w0]
     # the chunk size must not change a bit (the program always has vector_width lanes)
     other_chunk = 4 * w0 + 3

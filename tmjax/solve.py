@@ -89,8 +89,9 @@ class SolverSettings(eqx.Module):
         (a plain ``lax.while_loop``: forward mode ``jax.jvp`` only)
     kink_steps : choose step sizes around the vector field's kinks (table nodes and folds,
         the wind's profile switch at z = alpha; not the wind's jumps at r = r1, r0, which
-        stay with the controller): land steps on the predicted crossings and retry a rejected straddling step as the one ending at its
-        crossing (``kinks`` in :func:`integrate`). Same accuracy, fewer steps: 21-30 %
+        stay with the controller): land steps on the predicted crossings and retry a
+        rejected straddling step as the one ending at its crossing (``kinks`` in
+        :func:`integrate`). Same accuracy, fewer steps: 21-30 %
         fewer attempted steps and 1.2-1.65x the rate at rtol <= 1e-7 (pipe and car;
         ``benchmarks/kink_steps.py``); at rtol 1e-6 its one extra wind evaluation per
         step about cancels the saving.
@@ -101,8 +102,9 @@ class SolverSettings(eqx.Module):
         different vector widths to different machine code (FMA contraction, reductions),
         which changes last bits: results are bit-identical for one ``vector_width``;
         across widths they agree to rounding with the plain controller and to the
-        integration error with ``kink_steps`` (rounding can flip a landing decision). 64 is the fastest measured on the 2-core CPU
-        (``benchmarks/throughput.py``); a GPU wants thousands.
+        integration error with ``kink_steps`` (rounding can flip a landing decision). 64
+        is the fastest measured on the 2-core CPU (``benchmarks/throughput.py``); a GPU
+        wants thousands.
     """
 
     solver: str = eqx.field(static=True, default="tsit5")
@@ -423,6 +425,45 @@ def integrate(
     def cond(carry):
         return carry["status"] < 0
 
+    def kink_step(carry, keep, finite, t, t1, y1_safe, tnext_new):
+        """Next step end with ``kinks`` (see its docstring), and the distances to carry.
+
+        Step-size choices carry no derivative (as the controller's stop_gradient on the
+        error); without it the unselected infinite branches make reverse mode NaN.
+        """
+        g_start, g_end = carry["kink_g"], jax.lax.stop_gradient(kinks(t1, y1_safe))
+        h = jax.lax.stop_gradient(t1 - t)
+        # a distance that only moves at rounding level (a body flying exactly in a
+        # symmetry plane has a fold distance of +-1e-17) crosses nothing
+        moving = jnp.abs(g_end - g_start) > _KINK_NOISE
+        state = {"kink_g": jnp.where(keep, g_end, g_start)}
+        if jumps is not None:
+            # the distances are continuous along this step only if no jump lies on it
+            j_start, j_end = carry["jump_g"], jax.lax.stop_gradient(jumps(t1, y1_safe))
+            moving = moving & jnp.all((j_start != 0.0) & ((j_start > 0.0) == (j_end > 0.0)))
+            state["jump_g"] = jnp.where(keep, j_end, j_start)
+        # (1) retry a rejected step that straddles a kink as the step that ends there, only
+        # within the controller's own range of shrink factors: a crossing closer to the
+        # start than factormin is left in a sliver whose error ~ fraction^2 is small (never
+        # shrinking faster than the controller keeps steps from collapsing where a distance
+        # hovers at zero); one beyond its safety factor is cut off anyway
+        across = moving & ((g_start > 0.0) != (g_end > 0.0))
+        fraction = jnp.min(jnp.where(across, g_start / jnp.where(across, g_start - g_end, 1.0), jnp.inf))
+        retry = ~keep & finite & (fraction >= controller.factormin) & (fraction <= controller.safety)
+        tnext_new = jnp.where(retry, t + fraction * h, tnext_new)
+        # (2) after an accepted step, cut the controller's growth so that the next step
+        # lands just past the nearest kink ahead (each distance extrapolated at this step's
+        # mean rate). Landing never shortens a step below the one just taken: where a
+        # distance touches zero tangentially (alpha peaking at a table node) the predicted
+        # crossing halves at every step and landings would collapse the step size; kinks
+        # closer than that are left to (1).
+        rate = (g_end - g_start) / h
+        ahead = jnp.where(moving & (rate * g_end < 0.0), -g_end / jnp.where(rate == 0.0, 1.0, rate), jnp.inf)
+        nearest = jnp.min(jnp.where(ahead >= h, ahead, jnp.inf))
+        land = keep & (nearest < tnext_new - t1)
+        tnext_new = jnp.where(land, jnp.minimum(t1 + nearest * (1.0 + _KINK_OVERSHOOT), t_max), tnext_new)
+        return tnext_new, state
+
     def body(carry):
         t, y, t1 = carry["t"], carry["y"], carry["tnext"]
         y1, y_err, dense_info, new_solver_state, solver_result = solver.step(
@@ -437,40 +478,9 @@ def integrate(
         )
         keep = keep & finite
         tnext_new = jnp.minimum(tnext_new, t_max)
+        kink_state = {}
         if kinks is not None:
-            # (1) retry a rejected step that straddles a kink as the step that ends there
-            # step-size choices carry no derivative (as the controller's stop_gradient on the
-            # error); without it the unselected infinite branch makes reverse mode NaN
-            g_start, g_end = carry["kink_g"], jax.lax.stop_gradient(kinks(t1, y1_safe))
-            h = jax.lax.stop_gradient(t1 - t)
-            # a distance that only moves at rounding level (a body flying exactly in a
-            # symmetry plane has a fold distance of +-1e-17) crosses nothing
-            moving = jnp.abs(g_end - g_start) > _KINK_NOISE
-            if jumps is not None:
-                # the distances are continuous along this step only if no jump lies on it
-                j_start, j_end = carry["jump_g"], jax.lax.stop_gradient(jumps(t1, y1_safe))
-                smooth = jnp.all((j_start != 0.0) & ((j_start > 0.0) == (j_end > 0.0)))
-                moving = moving & smooth
-            across = moving & ((g_start > 0.0) != (g_end > 0.0))
-            fraction = jnp.min(jnp.where(across, g_start / jnp.where(across, g_start - g_end, 1.0), jnp.inf))
-            # only within the controller's own range of shrink factors: a crossing closer to
-            # the start than factormin is left in a sliver whose error ~ fraction^2 is small
-            # (never shrinking faster than the controller keeps steps from collapsing where
-            # a distance hovers at zero); one beyond its safety factor is cut off anyway
-            retry = ~keep & finite & (fraction >= controller.factormin) & (fraction <= controller.safety)
-            tnext_new = jnp.where(retry, t + fraction * h, tnext_new)
-            # (2) after an accepted step, cut the controller's growth so that the next step
-            # lands just past the nearest kink ahead (each distance extrapolated at this
-            # step's mean rate). Landing never shortens a step below the one just taken:
-            # where a distance touches zero tangentially (alpha peaking at a table node) the
-            # predicted crossing halves at every step and landings would collapse the step
-            # size; kinks closer than that are left to (1).
-            rate = (g_end - g_start) / h
-            ahead = jnp.where(moving & (rate * g_end < 0.0), -g_end / jnp.where(rate == 0.0, 1.0, rate), jnp.inf)
-            nearest = jnp.min(jnp.where(ahead >= h, ahead, jnp.inf))
-            land = keep & (nearest < tnext_new - t1)
-            tnext_new = jnp.where(land, jnp.minimum(t1 + nearest * (1.0 + _KINK_OVERSHOOT), t_max), tnext_new)
-            kink_g = jnp.where(keep, g_end, g_start)
+            tnext_new, kink_state = kink_step(carry, keep, finite, t, t1, y1_safe, tnext_new)
 
         # ---- dense output inside the accepted step ------------------------------------
         interp = solver.interpolation_cls(t0=t, t1=t1, **dense_info)
@@ -532,11 +542,7 @@ def integrate(
             y_end = _where(cross, y_cross, y_end)
         mx = step_maxima(carry, keep & ~hit if deferred else keep, t, y, h, ts, ys, interp, t_end, y_end)
         maxima, argmax_time, at_max = mx["maxima"], mx["argmax_time"], mx["at_max"]
-        records = {}
-        if kinks is not None:
-            records["kink_g"] = kink_g
-            if jumps is not None:
-                records["jump_g"] = jnp.where(keep, j_end, j_start)
+        records = dict(kink_state)
         if record_states:
             end_better, use_vertex, y_vertex, y_sample = mx["end_better"], mx["use_vertex"], mx["y_vertex"], mx["y_sample"]
             shift_raw, i, best, v_step, t_step, improve = (
