@@ -29,8 +29,6 @@ shrinks the step locally; ``dtmin`` guards against collapse (status ``"step_size
 
 from __future__ import annotations
 
-import numbers
-
 import diffrax
 import equinox as eqx
 import equinox.internal as eqxi
@@ -39,99 +37,8 @@ import jax.numpy as jnp
 
 __all__ = ["SolverSettings", "Status", "STATUS_NAMES", "MaxKind", "integrate", "Solution"]
 
-
-class Status:
-    """Integer status codes of a trajectory (``STATUS_NAMES`` maps them to strings)."""
-
-    OK = 0  # ground impact found
-    T_MAX = 1  # flight-time limit reached before impact
-    MAX_STEPS = 2  # step budget exhausted
-    NONFINITE = 3  # the state became NaN/inf
-    STEP_SIZE = 4  # step size fell below dtmin (collapse)
-    SOLVER = 5  # any other diffrax result code
-    INVALID = 6  # case rejected before integration (set by the API)
-
-
-STATUS_NAMES = {
-    Status.OK: "ok",
-    Status.T_MAX: "t_max",
-    Status.MAX_STEPS: "max_steps",
-    Status.NONFINITE: "nonfinite",
-    Status.STEP_SIZE: "step_size",
-    Status.SOLVER: "solver_error",
-    Status.INVALID: "invalid",
-}
-
-_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8}
-
-
-class MaxKind:
-    """Where a recorded maximum lies (``Solution.max_kind``; used by the sensitivities)."""
-
-    START = 0  # at t = 0 (a boundary maximum)
-    VERTEX = 1  # a smooth interior peak (the interpolant's vertex)
-    SAMPLE = 2  # an interior sample that is not a smooth peak (a corner: not differentiable)
-    END = 3  # at the ground impact
-
-
-class SolverSettings(eqx.Module):
-    """Integration settings (static: a change recompiles).
-
-    solver : "tsit5" | "dopri5" | "dopri8"
-    rtol, atol : PID-controller tolerances on the SI state (RMS norm). The report used
-        1e-2 absolute on non-dimensional variables (Appendix D card m); tmjax's defaults
-        give outputs converged to better than 1e-4 relative (tests/test_solve.py).
-    dtmax : largest step [s] (keeps the in-step sampling of maxima and the ground event fine)
-    dtmin : smallest step [s] before the case is flagged ``"step_size"``
-    max_steps : step budget (accepted + rejected) per trajectory
-    samples : interpolant samples per step for maxima and the ground event
-    loop : "checkpointed" (supports reverse-mode ``jax.grad`` with bounded memory) or "lax"
-        (a plain ``lax.while_loop``: forward mode ``jax.jvp`` only)
-    kink_steps : choose step sizes around the vector field's kinks (table nodes and folds,
-        the wind's profile switch at z = alpha; not the wind's jumps at r = r1, r0, which
-        stay with the controller): land steps on the predicted crossings and retry a
-        rejected straddling step as the one ending at its crossing (``kinks`` in
-        :func:`integrate`). Same accuracy, fewer steps: 21-30 %
-        fewer attempted steps and 1.2-1.65x the rate at rtol <= 1e-7 (pipe and car;
-        ``benchmarks/kink_steps.py``); at rtol 1e-6 its one extra wind evaluation per
-        step about cancels the saving.
-        False: the plain PID controller (the control of ``benchmarks/baselines.py``).
-    vector_width : lanes of the compiled :func:`tmjax.simulate` program. ``simulate`` runs
-        every chunk as sub-batches of exactly this many cases (padded with copies of the
-        last case), so the chunk size never changes the compiled arithmetic. XLA compiles
-        different vector widths to different machine code (FMA contraction, reductions),
-        which changes last bits: results are bit-identical for one ``vector_width``;
-        across widths they agree to rounding with the plain controller and to the
-        integration error with ``kink_steps`` (rounding can flip a landing decision). 64
-        is the fastest measured on the 2-core CPU (``benchmarks/throughput.py``); a GPU
-        wants thousands.
-    """
-
-    solver: str = eqx.field(static=True, default="tsit5")
-    rtol: float = eqx.field(static=True, default=1e-8)
-    atol: float = eqx.field(static=True, default=1e-8)
-    dtmax: float = eqx.field(static=True, default=0.05)
-    dtmin: float = eqx.field(static=True, default=1e-9)
-    max_steps: int = eqx.field(static=True, default=16384)
-    samples: int = eqx.field(static=True, default=8)
-    loop: str = eqx.field(static=True, default="checkpointed")
-    kink_steps: bool = eqx.field(static=True, default=True)
-    vector_width: int = eqx.field(static=True, default=64)
-
-    def __check_init__(self):
-        if self.loop not in ("checkpointed", "lax"):
-            raise ValueError(f"loop: {self.loop!r}; valid: ['checkpointed', 'lax']")
-        if self.solver not in _SOLVERS:
-            raise ValueError(f"solver: {self.solver!r}; valid: {sorted(_SOLVERS)}")
-        if not (0 < self.rtol < 1 and 0 < self.atol):
-            raise ValueError("rtol must be in (0, 1) and atol > 0")
-        if self.samples < 2:
-            raise ValueError("samples must be >= 2")
-        if not isinstance(self.kink_steps, bool):
-            raise ValueError(f"kink_steps: {self.kink_steps!r}; must be true or false")
-        if isinstance(self.vector_width, bool) or not isinstance(self.vector_width, numbers.Integral) \
-                or not 1 <= self.vector_width <= 1 << 20:
-            raise ValueError(f"vector_width: {self.vector_width!r}; must be an integer in [1, {1 << 20}]")
+from .solver.settings import SOLVERS as _SOLVERS
+from .solver.settings import STATUS_NAMES, MaxKind, SolverSettings, Status
 
 
 class Solution(eqx.Module):

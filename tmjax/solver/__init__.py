@@ -1,0 +1,1 @@
+"""The solver core: settings, loop state, step-size control, events, maxima, ensembles."""
