@@ -73,7 +73,9 @@ def test_fig_4_6_points_are_the_table_4_3_rows():
 
 
 def test_old_overlay_file_is_gone():
-    assert not (REPORT_DIR / "figures.toml").exists()  # one source: tmjax/data/report_figures.toml
+    # one source: tmjax/data/report_figures.toml
+    assert REPORT_DIR.joinpath("table_4-3.toml").is_file()
+    assert not REPORT_DIR.joinpath("figures.toml").is_file()
 
 
 def _frame(n=7, missiles=("pipe12", "pipe6")):

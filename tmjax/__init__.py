@@ -12,6 +12,7 @@ configure_compilation_cache()
 from . import constants, units, wind_field  # noqa: E402
 from .api import OUTPUT_COLUMNS, simulate, trajectory  # noqa: E402
 from .cases import CaseError  # noqa: E402
+from .equivalent import equivalent_flight_parameter, three_dof_rerun  # noqa: E402
 from .sensitivity import sensitivity  # noqa: E402
 from .solve import SolverSettings  # noqa: E402
 from .wind_field import Tornado, wind_velocity  # noqa: E402
@@ -22,6 +23,8 @@ __version__ = "0.1.0"
 __all__ = [
     "simulate",
     "trajectory",
+    "equivalent_flight_parameter",
+    "three_dof_rerun",
     "sensitivity",
     "worst_case",
     "grid_search",

@@ -8,8 +8,10 @@
   report's stated points, slopes and features of Figs 4-2 .. 4-6 overlaid
   (``tmjax/data/report_figures.toml``, :mod:`tmjax.report_figures`).
 
-Run ``python -m tmjax.plots wind -o figures`` or ``tmjax plot wind -o figures``;
-``tmjax plot sweep OUT.parquet --x vmax --y max_speed,range`` for a sweep.
+From the command line: ``tmjax plot wind``, ``tmjax plot car-sample`` and
+``tmjax plot sweep OUT.parquet --x vmax --y max_speed,range``. The functions write to
+:data:`DEFAULT_OUTPUT` (``out/figures`` under the current working directory) unless told
+otherwise, never into the repository's tracked files.
 """
 
 from __future__ import annotations
@@ -27,7 +29,11 @@ from .units import FOOT, MPH  # noqa: E402
 from .wind_field import Tornado, eddy_viscosity, stationary_wind  # noqa: E402
 
 __all__ = ["wind_figures", "trajectory_figure", "sweep_figure", "sweep_file_figure", "with_azimuth",
-           "results_metadata", "DISPLAY_UNITS"]
+           "results_metadata", "DISPLAY_UNITS", "DEFAULT_OUTPUT"]
+
+#: Default output directory of :func:`wind_figures` and :func:`sweep_file_figure`,
+#: relative to the current working directory.
+DEFAULT_OUTPUT = Path("out") / "figures"
 
 
 def _profiles(tornado, r_frac, z):
@@ -36,9 +42,12 @@ def _profiles(tornado, r_frac, z):
     return w[..., 0], -w[..., 1], w[..., 2]
 
 
-def wind_figures(out_dir="figures", tornado: Tornado | None = None) -> list[Path]:
-    """Write wind-field Figs 1-1, 1-2, 2-1, 2-2, 2-3 as PNG; return the paths."""
-    out = Path(out_dir)
+def wind_figures(out_dir=DEFAULT_OUTPUT, tornado: Tornado | None = None) -> list[Path]:
+    """Write wind-field Figs 1-1, 1-2, 2-1, 2-2, 2-3 as PNG to ``out_dir``; return the paths.
+
+    ``out_dir`` defaults to :data:`DEFAULT_OUTPUT` (``out/figures``); ``None`` means the same.
+    """
+    out = Path(DEFAULT_OUTPUT if out_dir is None else out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tornado = tornado or Tornado()
     paths = []
@@ -326,9 +335,11 @@ def results_metadata(path) -> dict:
     return json.loads(sidecar.read_text()) if sidecar.exists() else {}
 
 
-def sweep_file_figure(results_path, x: str, ys, out_dir="figures", *, reference: str = "auto",
-                      series: str | None = None) -> Path:
+def sweep_file_figure(results_path, x: str, ys, out_dir=DEFAULT_OUTPUT, *,
+                      reference: str = "auto", series: str | None = None) -> Path:
     """:func:`sweep_figure` of a results file, written to ``out_dir/sweep_<x>.png``.
+
+    ``out_dir`` defaults to :data:`DEFAULT_OUTPUT` (``out/figures``); ``None`` means the same.
 
     ``reference``: ``"auto"`` (default) overlays the report figure whose ``specs`` list
     holds the results' sweep-spec name (metadata ``spec_name``, else the spec file's stem)
@@ -342,7 +353,10 @@ def sweep_file_figure(results_path, x: str, ys, out_dir="figures", *, reference:
     results_path = Path(results_path)
     if not results_path.exists():
         raise FileNotFoundError(f"results file not found: {results_path}")
-    df = pd.read_parquet(results_path) if results_path.suffix == ".parquet" else pd.read_csv(results_path)
+    if results_path.suffix == ".parquet":
+        df = pd.read_parquet(results_path)
+    else:
+        df = pd.read_csv(results_path)
     ys = [ys] if isinstance(ys, str) else list(ys)
     if reference in (None, "none", ""):
         ref = None
@@ -352,12 +366,5 @@ def sweep_file_figure(results_path, x: str, ys, out_dir="figures", *, reference:
         ref = find_report_figure(spec=spec, x=x) if spec else None
     else:
         ref = find_report_figure(reference)
-    return sweep_figure(df, x, ys, Path(out_dir) / f"sweep_{x}.png", reference=ref, series=series)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    import sys
-
-    from .cli import main
-
-    sys.exit(main(["plot", *sys.argv[1:]]))
+    out = Path(DEFAULT_OUTPUT if out_dir is None else out_dir)
+    return sweep_figure(df, x, ys, out / f"sweep_{x}.png", reference=ref, series=series)

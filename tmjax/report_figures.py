@@ -17,6 +17,7 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
 from .api import OUTPUT_COLUMNS
@@ -25,7 +26,8 @@ from .units import SI_UNITS, registry, to_si
 
 __all__ = ["ReportFigure", "load_report_figures", "find_report_figure", "column_kind", "DATA_FILE"]
 
-DATA_FILE = Path(__file__).resolve().parent / "data" / "report_figures.toml"
+#: The data file (package data, an importlib.resources Traversable).
+DATA_FILE = resources.files("tmjax") / "data" / "report_figures.toml"
 
 _FIGURE_KEYS = {"caption", "caption_line", "text_lines", "specs", "x", "x_unit", "y_units", "curves",
                 "series", "series_unit", "base", "points", "slopes", "features", "notes", "corrections"}
@@ -145,7 +147,8 @@ def _figure(name: str, raw: dict) -> ReportFigure:
 @lru_cache(maxsize=4)
 def load_report_figures(path: Path | None = None) -> dict[str, ReportFigure]:
     """All figures of the data file (default :data:`DATA_FILE`), by name (``fig_4-2`` ..)."""
-    raw = tomllib.loads(Path(path or DATA_FILE).read_text())
+    source = DATA_FILE if path is None else Path(path)
+    raw = tomllib.loads(source.read_text(encoding="utf-8"))
     return {name: _figure(name, entry) for name, entry in raw.items()}
 
 

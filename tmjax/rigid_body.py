@@ -30,8 +30,6 @@ __all__ = [
     "MassProperties",
     "Part",
     "build_mass_properties",
-    "cylinder_inertia",
-    "box_inertia",
     "quaternion_multiply",
     "quaternion_from_axis_angle",
     "quaternion_from_euler",
@@ -116,29 +114,6 @@ def build_mass_properties(parts) -> MassProperties:
     inertia_origin = sum(jnp.asarray(p.inertia) + parallel_axis(p.mass, p.cg) for p in parts)
     inertia_cg = inertia_origin - parallel_axis(mass, cg)
     return MassProperties(mass=mass, cg=cg, inertia_origin=inertia_origin, inertia_cg=inertia_cg)
-
-
-def cylinder_inertia(mass, length, outer_diameter, inner_diameter=0.0):
-    """Inertia of a uniform (thick-walled) tube about its centre, axis along body x [kg m^2].
-
-    I_xx = m (r_o^2 + r_i^2)/2,  I_yy = I_zz = m [3 (r_o^2 + r_i^2) + L^2]/12.
-    (Standard result; the report's program computes cylinder inertia from the dimensions
-    but does not print the formula — MODEL_NOTES D8.)
-    """
-    ro2 = (0.5 * outer_diameter) ** 2
-    ri2 = (0.5 * inner_diameter) ** 2
-    axial = 0.5 * mass * (ro2 + ri2)
-    transverse = mass * (3.0 * (ro2 + ri2) + length**2) / 12.0
-    return np.diag([axial, transverse, transverse])
-
-
-def box_inertia(mass, length, width, thickness):
-    """Inertia of a uniform rectangular box about its centre (x along L, y along w, z along t)."""
-    return (
-        mass
-        / 12.0
-        * np.diag([width**2 + thickness**2, length**2 + thickness**2, length**2 + width**2])
-    )
 
 
 # ---------------------------------------------------------------------------------------

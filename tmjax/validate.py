@@ -1,8 +1,9 @@
 """Reproduction of the report's trajectory tables (Tables 4-2 .. 4-6, 4-11, 4-12).
 
-The case files ``sweeps/report/table_*.toml`` hold every printed run with its inputs and
-the report's outputs (units explicit, every OCR correction logged; schema in
-``sweeps/report/SCHEMA.md``). :func:`run_validation` runs them with **one** set of model
+The case files ``tmjax/data/report/table_*.toml`` (package data, read with
+:mod:`importlib.resources`, so an installed wheel can validate) hold every printed run with
+its inputs and the report's outputs (units explicit, every OCR correction logged; schema in
+``tmjax/data/report/SCHEMA.md``). :func:`run_validation` runs them with **one** set of model
 decisions for all rows (latitude 35 deg, C_mq = -C_N/6, added-mass CG construction,
 C-2 for the rod, interpolated C-16 for the plank, A_ref = 18.65 ft^2 for the car, the
 default solver tolerances) and writes a comparison table.
@@ -14,19 +15,21 @@ Readings of ambiguous inputs (stated per row in the ``reading`` column):
   every row with Simiu & Cordes initial conditions. For all of them the *primary* reading
   is the convention the car table (4-11) prints explicitly for its S&C rows: the missile
   just inside r1 due east of the centre, "directly in the path of the storm" (line 1626):
-  x_tc0 = -r1, y_tc0 = 0 (MODEL_NOTES D9, §7). The cylinder and plank tables print
+  x_tc0 = -r1, y_tc0 = 0 (docs/model.md §storm-placement). The cylinder and plank tables print
   +0.0284 mi (regional) and (0.0999, 0) or (0, 0) (JPL tornado) for the same initial
   conditions; both readings are in the comparison table. One rule for all S&C rows.
 
 Formulations: every row is run with ``jpl1978`` (the report's equations); rows whose CG is
 offset from the reference point (CG-offset rows and every car row) are also run with
-``newton-euler``, so users can see how much the report's omission matters.
+``jpl1978-physical`` (the physical sign of the weight moment) and ``newton-euler``, so users
+can see how much the report's equations matter (docs/model.md §formulations).
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -37,9 +40,15 @@ from .cases import FIELD_BY_NAME
 from .solve import SolverSettings
 from .units import FOOT, to_si
 
-__all__ = ["load_report_table", "report_cases", "run_validation", "summarise", "REPORT_DIR"]
+__all__ = ["load_report_table", "report_cases", "run_validation", "summarise", "write_validation",
+           "REPORT_DIR", "DEFAULT_OUTPUT"]
 
-REPORT_DIR = Path(__file__).resolve().parent.parent / "sweeps" / "report"
+#: The report case files (package data ``tmjax/data/report``), as an importlib.resources
+#: Traversable: ``REPORT_DIR / "table_4-3.toml"``, ``.read_text()``, ``.is_file()``.
+REPORT_DIR = resources.files("tmjax") / "data" / "report"
+#: Default output directory of :func:`write_validation`, relative to the working directory
+#: (never a tracked file of the repository).
+DEFAULT_OUTPUT = Path("out") / "validation"
 TABLES = ("4-2", "4-3", "4-4", "4-5", "4-6", "4-11")
 #: Outputs compared, and the English unit the report prints them in.
 COMPARED = {
@@ -65,9 +74,12 @@ def _to_si_field(name, value):
 
 
 def load_report_table(table: str, directory: Path | None = None) -> list[dict]:
-    """Rows of one report table: dicts with table, run, reading, inputs (SI) and report values."""
-    directory = Path(directory or REPORT_DIR)
-    meta = tomllib.loads((directory / f"table_{table}.toml").read_text())
+    """Rows of one report table: dicts with table, run, reading, inputs (SI) and report values.
+
+    ``directory``: a folder of case files to read instead of the packaged ones.
+    """
+    source = REPORT_DIR if directory is None else Path(directory)
+    meta = tomllib.loads(source.joinpath(f"table_{table}.toml").read_text(encoding="utf-8"))
     defaults = dict(meta.get("defaults", {}))
     rows = []
     for run in meta["runs"]:
@@ -82,10 +94,14 @@ def load_report_table(table: str, directory: Path | None = None) -> list[dict]:
             unit = COMPARED.get(k)
             if unit is None:
                 continue
-            report[k] = to_si(v, "time" if unit == "s" else ("speed" if "/s" in unit else "length"), field=k)
+            kind = "time" if unit == "s" else ("speed" if "/s" in unit else "length")
+            report[k] = to_si(v, kind, field=k)
         if meta.get("maxima_default_to_final"):
-            dropped = {c["field"].split(".", 1)[1] for c in run.get("corrections", []) if c.get("used", None) == ""}
-            for mx, fin in (("max_speed", "impact_speed"), ("max_horizontal_speed", "impact_horizontal_speed"), ("max_range", "range")):
+            dropped = {c["field"].split(".", 1)[1] for c in run.get("corrections", [])
+                       if c.get("used", None) == ""}
+            pairs = (("max_speed", "impact_speed"),
+                     ("max_horizontal_speed", "impact_horizontal_speed"), ("max_range", "range"))
+            for mx, fin in pairs:
                 if mx not in report and fin in report and mx not in dropped and mx in COMPARED:
                     report[mx] = report[fin]
         readings = [("printed", {})]
@@ -118,7 +134,8 @@ def report_cases(tables=TABLES, directory=None) -> list[dict]:
 
 
 def run_validation(tables=TABLES, *, settings: SolverSettings | None = None, directory=None,
-                   runs=None, case_hook=None, formulations=None, primary_only=False) -> pd.DataFrame:
+                   runs=None, case_hook=None, formulations=None,
+                   primary_only=False) -> pd.DataFrame:
     """Run the report rows and return the long comparison table (English units, % diff).
 
     ``runs``: optional set of (table, run) pairs to restrict to (used by the CI test).
@@ -145,8 +162,9 @@ def run_validation(tables=TABLES, *, settings: SolverSettings | None = None, dir
             theirs = r["report"][quantity] / scale
             diff = 100.0 * (ours - theirs) / theirs if theirs else math.nan
             records.append(dict(
-                table=r["table"], run=r["run"], mode=r["mode"], reading=r["reading"], primary=r["primary"],
-                formulation=r["formulation"], dof=int(r["case"].get("dof", 6)), missile=r["case"]["missile"],
+                table=r["table"], run=r["run"], mode=r["mode"], reading=r["reading"],
+                primary=r["primary"], formulation=r["formulation"],
+                dof=int(r["case"].get("dof", 6)), missile=r["case"]["missile"],
                 quantity=quantity, unit=unit, report=round(theirs, 3), tmjax=round(ours, 3),
                 diff_pct=round(diff, 2), status=res["status"],
             ))
@@ -182,9 +200,13 @@ def summarise(comparison: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def write_validation(out_dir: Path, comparison: pd.DataFrame) -> None:
-    """Write the comparison (CSV + Markdown) and the summary to ``out_dir``."""
-    out_dir = Path(out_dir)
+def write_validation(out_dir: Path | str | None, comparison: pd.DataFrame) -> Path:
+    """Write the comparison (CSV + Markdown) and the summary to ``out_dir``; return it.
+
+    ``out_dir = None`` means :data:`DEFAULT_OUTPUT`, ``out/validation`` under the current
+    working directory (never a tracked file of the repository).
+    """
+    out_dir = DEFAULT_OUTPUT if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     comparison.to_csv(out_dir / "report_comparison.csv", index=False)
     summary = summarise(comparison)
@@ -196,10 +218,11 @@ def write_validation(out_dir: Path, comparison: pd.DataFrame) -> None:
     lines = ["# Report reproduction: tmjax vs the 1978 report", "",
              "Generated by `tmjax validate`. English units as printed in the report "
              "(ft, ft/s, s); diff = (tmjax - report)/report in %.", "",
-             "## Summary (primary reading, jpl1978 formulation)", "", summary.to_markdown(index=False), "",
-             "## Every row", ""]
+             "## Summary (primary reading, jpl1978 formulation)", "",
+             summary.to_markdown(index=False), "", "## Every row", ""]
     cols = [q for q in COMPARED if ("report", q) in wide.columns]
-    header = "| table | run | reading | formulation | mode | " + " | ".join(f"{q} report / tmjax / %" for q in cols) + " |"
+    header = ("| table | run | reading | formulation | mode | "
+              + " | ".join(f"{q} report / tmjax / %" for q in cols) + " |")
     lines += [header, "|" + "---|" * (5 + len(cols))]
     for idx, rec in wide.iterrows():
         cells = []
@@ -208,17 +231,5 @@ def write_validation(out_dir: Path, comparison: pd.DataFrame) -> None:
             cells.append("" if pd.isna(r) else f"{r:g} / {t:.1f} / {d:+.1f}")
         lines.append("| " + " | ".join(str(i) for i in idx) + " | " + " | ".join(cells) + " |")
     (out_dir / "report_comparison.md").write_text("\n".join(lines) + "\n")
+    return out_dir
 
-
-def write_tolerances(comparison: pd.DataFrame, path: Path, margin_pct: float = 1.0) -> pd.DataFrame:
-    """Lock the agreement reached: per row tolerance = ceil(|diff|) + ``margin_pct`` (percent).
-
-    Written to ``validation/tolerances.csv`` and read by ``tests/test_report_tables.py``.
-    Only the primary reading with the report's formulation (``jpl1978``) is locked.
-    """
-    prim = comparison[comparison["primary"] & (comparison["formulation"] == "jpl1978")]
-    tol = prim[["table", "run", "quantity", "diff_pct"]].copy()
-    tol["tolerance_pct"] = np.ceil(tol["diff_pct"].abs()) + margin_pct
-    tol = tol.drop(columns="diff_pct")
-    tol.to_csv(path, index=False)
-    return tol
