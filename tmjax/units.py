@@ -2,13 +2,33 @@
 
 Every quantity that enters tmjax from a file or a user may be a string with its unit
 ("225 mph", "0.1 mi", "-10 rpm", "0.0131 ft**2/lb") or a plain number already in SI.
-Parsing uses :mod:`pint`; the conversion factors below are the exact definitions
-(international foot and pound) used for comparisons with the 1978 report, which works
-in English units.
+The conversion factors below are the exact definitions (international foot and pound)
+used for comparisons with the 1978 report, which works in English units.
+
+Quantity strings are read by a strict grammar, never evaluated as expressions (a spec file
+or a table may come from someone else: ``"9**9**9 mph"`` must be an error, at once):
+
+.. code-block:: text
+
+    quantity := NUMBER [UNIT]                       at most 64 characters in all
+    NUMBER   := [+-] digits [. digits] [(e|E) [+-] 1-3 digits]      ASCII digits only
+    UNIT     := ATOM ((" " | "*" | "/") ATOM)*      "/" divides by the next atom only
+    ATOM     := NAME [("**" | "^") [-] 1..4]        NAME: 1-32 ASCII letters or "_"
+
+Each NAME must be a unit of the :mod:`pint` registry (looked up by name, one at a time);
+the value must be finite after conversion. Rotation rates (``rate`` columns) must carry an
+angle: ``rad/s``, ``deg/s``, ``rpm``, ``rev/s`` (= ``rps``) or ``Hz``, and **Hz counts
+rotations** there: 1 Hz = 1 rev/s = 2 pi rad/s (pint's Hz is 1/s, which would silently
+read "1 Hz" as 1 rad/s); a bare number is rad/s, and "1/s" or "s^-1" are rejected as
+ambiguous. Angles, rates and dimensionless columns are kept apart: "5 rad" is not a
+dimensionless 5, and "3 m*rad/s" is not a speed.
 """
 
 from __future__ import annotations
 
+import math
+import numbers
+import re
 from functools import lru_cache
 from typing import Any
 
@@ -28,9 +48,12 @@ RPM = 2.0 * np.pi / 60.0  # [rad/s]
 
 @lru_cache(maxsize=1)
 def registry() -> pint.UnitRegistry:
-    """The shared pint registry (``lb`` is the pound *mass*, as in the report's ``lbm``)."""
+    """The shared pint registry (``lb`` is the pound *mass*, as in the report's ``lbm``;
+    ``rev`` and ``rps`` are added as one revolution and revolutions per second)."""
     ureg = pint.UnitRegistry()
     ureg.define("lbm = pound")
+    ureg.define("rev = revolution")
+    ureg.define("rps = revolution / second")
     return ureg
 
 
@@ -50,6 +73,106 @@ SI_UNITS = {
     "dimensionless": "",
 }
 
+#: Longest quantity string accepted (characters); longer strings are an error, unread.
+MAX_QUANTITY_LENGTH = 64
+_NUMBER = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,3})?"
+_ATOM = r"[A-Za-z_]{1,32}(?:(?:\*\*|\^)-?[1-4])?"
+_QUANTITY = re.compile(
+    rf"\s*(?P<number>{_NUMBER})\s*(?P<unit>{_ATOM}(?:(?:\s*[*/]\s*|\s+){_ATOM})*)?\s*",
+    re.ASCII,
+)
+_TOKEN = re.compile(r"(?P<op>[*/]?)\s*(?P<name>[A-Za-z_]+)(?:(?:\*\*|\^)(?P<power>-?[1-4]))?",
+                    re.ASCII)
+_GRAMMAR = "NUMBER [UNIT], e.g. '225 mph', '-10 rpm', '1.5e-3 ft**2/lb'"
+
+
+class UnitError(ValueError):
+    """A quantity is malformed, has the wrong dimension or is not finite."""
+
+
+def _show(value, limit: int = 40) -> str:
+    """repr of ``value`` cut to ``limit`` characters (error messages stay one short line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+@lru_cache(maxsize=256)
+def _atom(name: str):
+    """(pint Unit, is_hertz) of one unit name, looked up by name (no expression parsing)."""
+    ureg = registry()
+    candidates = ureg.parse_unit_name(name)
+    if not candidates:
+        raise UnitError(f"unknown unit {name!r}")
+    return ureg.Unit(name), any(c[1] == "hertz" for c in candidates)
+
+
+@lru_cache(maxsize=64)
+def _target(kind: str):
+    ureg = registry()
+    unit = ureg.Unit(SI_UNITS[kind])
+    return unit, ureg.get_root_units(unit)[1]
+
+
+def _unit_from_atoms(atoms, kind: str, field: str, shown: str):
+    """The pint Unit of ``atoms`` [(name, power)], checked against ``kind`` (see the module
+    docstring: Hz counts rotations in rates; roots must match, radians included)."""
+    ureg = registry()
+    unit = ureg.Unit("")
+    for name, power in atoms:
+        try:
+            atom, hertz = _atom(name)
+        except (UnitError, pint.errors.PintError, ValueError, TypeError) as exc:
+            raise UnitError(f"{field}: {shown}: {exc}") from None
+        if hertz and kind == "rate":
+            atom = atom * ureg.Unit("turn")  # 1 Hz = 1 rev/s = 2 pi rad/s
+        unit = unit * atom**power
+    target, target_root = _target(kind)
+    try:
+        root = ureg.get_root_units(unit)[1]
+    except pint.errors.PintError as exc:
+        raise UnitError(f"{field}: {shown}: {exc}") from None
+    if root != target_root:
+        hint = (" (a rotation rate needs an angle: rad/s, deg/s, rpm, rev/s or Hz = rev/s)"
+                if kind == "rate" else "")
+        article = "an" if kind[0] in "aeiou" else "a"
+        expected = (f"{article} {kind} in {SI_UNITS[kind]}" if SI_UNITS[kind]
+                    else "a dimensionless number")
+        raise UnitError(f"{field}: {shown} has units {unit:~} but {expected} is expected{hint}")
+    return unit, target
+
+
+@lru_cache(maxsize=4096)
+def _parse(text: str, kind: str, field: str) -> float:
+    if len(text) > MAX_QUANTITY_LENGTH:
+        raise UnitError(f"{field}: quantity string of {len(text)} characters (at most "
+                        f"{MAX_QUANTITY_LENGTH}): {_show(text)}")
+    match = _QUANTITY.fullmatch(text)
+    if match is None:
+        raise UnitError(f"{field}: cannot parse quantity {_show(text)}; expected {_GRAMMAR}")
+    magnitude = float(match["number"])
+    unit_text = match["unit"]
+    if not unit_text:
+        return _finite(magnitude, field, text)
+    atoms = [(m["name"], (-1 if m["op"] == "/" else 1) * int(m["power"] or 1))
+             for m in _TOKEN.finditer(unit_text)]
+    unit, target = _unit_from_atoms(atoms, kind, field, _show(text))
+    return _convert(magnitude, unit, target, field, text)
+
+
+def _convert(magnitude: float, unit, target, field: str, shown) -> float:
+    ureg = registry()
+    try:
+        value = float(ureg.Quantity(magnitude, unit).to(target).magnitude)
+    except (pint.errors.PintError, ValueError, TypeError, ArithmeticError) as exc:
+        raise UnitError(f"{field}: cannot convert {_show(shown)} ({exc})") from None
+    return _finite(value, field, shown)
+
+
+def _finite(value: float, field: str, shown) -> float:
+    if not math.isfinite(value):
+        raise UnitError(f"{field}: {_show(shown)} is not a finite number")
+    return value
+
 
 def to_si(value: Any, kind: str, *, field: str = "value") -> float:
     """Convert ``value`` (number in SI, or a string/pint quantity with a unit) to SI.
@@ -58,7 +181,8 @@ def to_si(value: Any, kind: str, *, field: str = "value") -> float:
     ----------
     value : float, int, str or pint.Quantity
         ``"225 mph"``, ``"0.1 mi"``, ``"45 deg"`` or a plain number (taken as SI already,
-        degrees for angles).
+        degrees for angles, rad/s for rates). Strings follow the grammar of the module
+        docstring; nothing is evaluated.
     kind : str
         One of the keys of :data:`SI_UNITS`.
     field : str
@@ -67,37 +191,42 @@ def to_si(value: Any, kind: str, *, field: str = "value") -> float:
     Returns
     -------
     float
-        The value in the SI unit of ``kind`` (degrees for angles).
+        The value in the SI unit of ``kind`` (degrees for angles), always finite.
+
+    Raises
+    ------
+    UnitError (a ValueError)
+        Malformed, too long, unknown unit, wrong dimension, NaN or infinite.
     """
     if kind not in SI_UNITS:
         raise ValueError(f"unknown quantity kind {kind!r}; valid kinds: {sorted(SI_UNITS)}")
-    target = SI_UNITS[kind]
-    ureg = registry()
-    if isinstance(value, bool):
-        raise ValueError(f"{field}: expected a number or a quantity string, got {value!r}")
-    if isinstance(value, int | float | np.floating | np.integer):
-        return float(value)
-    if isinstance(value, str):
+    if isinstance(value, bool | np.bool_):
+        raise UnitError(f"{field}: expected a number or a quantity string, got {value!r}")
+    if isinstance(value, numbers.Integral):
         try:
-            q = ureg.Quantity(value.strip())
-        except Exception as exc:  # pint raises several exception types
-            raise ValueError(f"{field}: cannot parse quantity {value!r} ({exc})") from None
-    elif isinstance(value, pint.Quantity):
-        q = value
-    else:
-        raise ValueError(f"{field}: expected a number or a quantity string, got {value!r}")
-    if not isinstance(q, pint.Quantity):  # a bare number in a string, e.g. "3"
-        return float(q)
-    if target == "":
-        if not q.dimensionless:
-            raise ValueError(f"{field}: expected a dimensionless number, got {value!r}")
-        return float(q.to("").magnitude)
-    try:
-        return float(q.to(target).magnitude)
-    except pint.DimensionalityError:
-        raise ValueError(
-            f"{field}: {value!r} has units {q.units:~} but a {kind} in {target} is expected"
-        ) from None
+            return _finite(float(value), field, value)
+        except OverflowError:
+            raise UnitError(f"{field}: {_show(value)} is too large") from None
+    if isinstance(value, numbers.Real):
+        return _finite(float(value), field, value)
+    if isinstance(value, str):
+        return _parse(str(value), kind, field)
+    if isinstance(value, pint.Quantity):
+        magnitude = value.magnitude
+        if isinstance(magnitude, bool | np.bool_) or not isinstance(magnitude, numbers.Real):
+            raise UnitError(f"{field}: expected a scalar real quantity, got {_show(value)}")
+        atoms = []
+        for name, power in value.unit_items():
+            if power != int(power) or not 1 <= abs(power) <= 4:
+                raise UnitError(f"{field}: unit power {power} of {name!r} (allowed: +-1..4)")
+            atoms.append((name, int(power)))
+        unit, target = _unit_from_atoms(atoms, kind, field, _show(value))
+        try:
+            magnitude = float(magnitude)
+        except OverflowError:
+            raise UnitError(f"{field}: {_show(value)} is too large") from None
+        return _convert(magnitude, unit, target, field, value)
+    raise UnitError(f"{field}: expected a number or a quantity string, got {_show(value)}")
 
 
 # ---- English-unit helpers for comparison with the report --------------------------------

@@ -6,6 +6,7 @@ validated when the object is made, with an error naming the setting and its allo
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import diffrax
@@ -92,16 +93,34 @@ class SolverSettings(eqx.Module):
     vector_width: int = eqx.field(static=True, default=64)
 
     def __check_init__(self):
-        if self.loop not in ("checkpointed", "lax"):
+        """Reject every setting outside its range at construction (a TOML ``[solver]`` table
+        or a keyword may hold anything), so no bad value reaches tracing."""
+        def real(name, lo, hi, *, lo_open=True, hi_open=False):
+            v = getattr(self, name)
+            ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+            if ok:
+                ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+            if not ok:
+                rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+                raise ValueError(f"{name}: {v!r}; must be a finite number in {rng}")
+
+        def integer(name, lo, hi):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not lo <= v <= hi:
+                raise ValueError(f"{name}: {v!r}; must be an integer in [{lo}, {hi}]")
+
+        if not isinstance(self.loop, str) or self.loop not in ("checkpointed", "lax"):
             raise ValueError(f"loop: {self.loop!r}; valid: ['checkpointed', 'lax']")
-        if self.solver not in SOLVERS:
+        if not isinstance(self.solver, str) or self.solver not in SOLVERS:
             raise ValueError(f"solver: {self.solver!r}; valid: {sorted(SOLVERS)}")
-        if not (0 < self.rtol < 1 and 0 < self.atol):
-            raise ValueError("rtol must be in (0, 1) and atol > 0")
-        if self.samples < 2:
-            raise ValueError("samples must be >= 2")
+        real("rtol", 0.0, 1.0, hi_open=True)
+        real("atol", 0.0, 1e3)
+        real("dtmax", 0.0, 60.0)
+        real("dtmin", 0.0, 1.0)
+        if not self.dtmin < self.dtmax:
+            raise ValueError(f"dtmin: {self.dtmin!r} must be less than dtmax = {self.dtmax!r}")
+        integer("max_steps", 1, 10_000_000)  # a loop bound; 10^7 steps is a runaway case
+        integer("samples", 2, 256)
         if not isinstance(self.kink_steps, bool):
             raise ValueError(f"kink_steps: {self.kink_steps!r}; must be true or false")
-        if isinstance(self.vector_width, bool) or not isinstance(self.vector_width, numbers.Integral) \
-                or not 1 <= self.vector_width <= 1 << 20:
-            raise ValueError(f"vector_width: {self.vector_width!r}; must be an integer in [1, {1 << 20}]")
+        integer("vector_width", 1, 1 << 20)
