@@ -1,27 +1,62 @@
-"""Batch execution of a sweep: chunked, atomic, resumable, local processes or Dask.
+"""Batch execution of a sweep: chunked, atomic, verified, resumable, local processes or Dask.
 
-A sweep of N cases is cut into chunks of ``chunk_size`` cases (in spec order). Each chunk
-is simulated independently and written atomically to ``OUT.parts/part-NNNNNN.parquet``
-(write to a temporary file, then ``os.replace``), so a crash or ``kill -9`` never leaves a
-corrupt part. ``resume=True`` skips the parts already present (a part is either complete
-or absent), so a resumed run neither loses nor duplicates rows; the final file ``OUT`` is
-assembled from the parts in chunk order, with metadata (tmjax version, spec hash, solver
-settings, units of every column).
+A sweep of N cases is cut into chunks of ``chunk_size`` consecutive case indices. Each
+chunk is simulated independently and written atomically (temporary file, fsync,
+``os.replace``) to ``OUT.parts/part-<start>-<stop>.parquet``: parts are keyed by their
+case-index range, so duplicates and gaps are impossible by construction.
+
+**Manifest.** ``OUT.parts/manifest.json`` (written atomically before anything is
+computed) records the format, the tmjax version, the spec's SHA-256, the SHA-256 of the
+expanded, normalised cases (:func:`tmjax.sweep.cases_sha256`), their number, the chunk
+size and every solver setting as used. Each committed part is recorded by one JSON line
+appended (and fsynced) to ``OUT.parts/parts.jsonl``: its case-index range, row count and
+the SHA-256 of its file; each part file also carries its range and the cases' hash in its
+own Parquet metadata. When the sweep completes, ``manifest.json`` is rewritten with the
+list of parts.
+
+**Resume** (``resume=True``) verifies all of it. A manifest that differs in spec,
+cases, case count, chunk size, solver settings or version is an error (run without
+``--resume`` to start over; parts of another chunk size cannot be reused: each part is
+one chunk). A part whose file is missing, truncated, altered or foreign (SHA-256, row
+count, embedded range or ``case_index`` column not as recorded), a part file without a
+record (a kill between the rename and the record) and a torn journal line are reported
+on stderr and rerun. The final file is assembled part by part (streaming: never more
+than one part in memory), each part's SHA-256 checked again as it is read, and written
+(atomically) only after the union of the parts is checked to be exactly case indices
+0..N-1, each once.
+
+**Output safety.** ``OUT`` may not be a directory; an existing ``OUT`` (or its CSV
+``.meta.json``) that is not a tmjax result of the same spec (same spec SHA-256, or the
+same cases when there is no spec) is not replaced unless ``overwrite=True``.
 
 Execution: in-process (``workers=1``), a pool of local worker processes (each keeps its own
-JAX runtime and compilation cache), or a ``dask.distributed`` cluster (``scheduler``).
+JAX runtime and compilation cache), or a ``dask.distributed`` cluster (``scheduler``); at
+most two chunks per worker are in flight, so memory does not grow with N.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import sys
+import tempfile
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import pandas as pd
 
-__all__ = ["run_sweep"]
+__all__ = ["run_sweep", "SweepError", "check_output_file", "MANIFEST", "JOURNAL"]
+
+MANIFEST = "manifest.json"
+JOURNAL = "parts.jsonl"
+FORMAT = "tmjax-sweep-parts/1"
+#: Largest chunk size accepted (cases per part).
+MAX_CHUNK_SIZE = 1_000_000
+
+
+class SweepError(ValueError):
+    """A sweep cannot run or resume as asked (the message says why and what to do)."""
 
 
 def _simulate_chunk(cases, settings_kwargs, chunk_size):
@@ -51,16 +86,98 @@ def _exit_with_parent(parent_pid: int, interval: float = 1.0) -> None:
     threading.Thread(target=watch, name="tmjax-parent-watch", daemon=True).start()
 
 
-def _write_atomic(df: pd.DataFrame, path: Path) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    df.to_parquet(tmp, index=False)
+def _tmp_beside(path: Path) -> Path:
+    """A new, unique temporary file next to ``path`` (never an existing file)."""
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(name)
+
+
+def _fsync_replace(tmp: Path, path: Path) -> None:
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
-def write_histories(cases: list[dict], indices, out: Path, *, settings_kwargs=None, n: int = 401) -> Path:
-    """Time histories of the selected cases as one long-form Parquet file (``case_index``, t, ...)."""
+def _write_text_atomic(path: Path, text: str) -> None:
+    tmp = _tmp_beside(path)
+    tmp.write_text(text)
+    _fsync_replace(tmp, path)
+
+
+def _write_table_atomic(table, path: Path) -> str:
+    """Write a pyarrow table atomically; return the SHA-256 of the file written."""
+    import pyarrow.parquet as pq
+
+    tmp = _tmp_beside(path)
+    try:
+        pq.write_table(table, tmp)
+        digest = hashlib.sha256(tmp.read_bytes()).hexdigest()
+        _fsync_replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return digest
+
+
+def _write_atomic(df: pd.DataFrame, path: Path, meta: dict | None = None) -> str:
+    import pyarrow as pa
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    if meta is not None:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                               b"tmjax": json.dumps(meta).encode()})
+    return _write_table_atomic(table, path)
+
+
+def _tmjax_meta(path: Path, fmt: str) -> dict | None:
+    """The tmjax metadata of an existing result file (None if it is not one)."""
+    try:
+        if fmt == "csv":
+            meta = json.loads(path.with_name(path.name + ".meta.json").read_text())
+        else:
+            import pyarrow.parquet as pq
+
+            meta = json.loads(pq.read_schema(path).metadata[b"tmjax"])
+        return meta if isinstance(meta, dict) else None
+    except Exception:  # not a tmjax file of this kind: unreadable, no metadata, not JSON
+        return None
+
+
+def _same_result(meta: dict | None, identity: dict) -> bool:
+    if not meta:
+        return False
+    if identity.get("spec_sha256"):
+        full = meta.get("spec_sha256")
+        return full == identity["spec_sha256"] if full else \
+            meta.get("spec_sha256_16") == identity["spec_sha256"][:16]
+    return bool(identity.get("cases_sha256")) and meta.get("cases_sha256") == identity["cases_sha256"]
+
+
+def check_output_file(path: Path, *, identity: dict, overwrite: bool, fmt: str = "parquet",
+                      what: str = "output") -> None:
+    """Refuse to replace ``path`` unless it is absent, a tmjax result of the same spec
+    (``identity``: spec_sha256 and/or cases_sha256) or ``overwrite`` is set; a directory
+    is always an error. Raises SweepError before anything is computed."""
+    path = Path(path)
+    if path.is_dir():
+        raise SweepError(f"{what} {path} is a directory; give a file path (e.g. {path}/result.parquet)")
+    if path.parent.exists() and not path.parent.is_dir():
+        raise SweepError(f"{what} {path}: {path.parent} is not a directory")
+    sidecars = [path.with_name(path.name + ".meta.json")] if fmt == "csv" else []
+    for p in (path, *sidecars):
+        if os.path.lexists(p) and not overwrite and not (
+                not p.is_symlink() and _same_result(_tmjax_meta(path, fmt), identity)):
+            raise SweepError(f"{what} {p} exists and is not a tmjax result of this spec; not "
+                             "replaced (use --overwrite to replace it, or another -o)")
+
+
+def write_histories(cases, indices, out: Path, *, settings_kwargs=None, n: int = 401,
+                    meta: dict | None = None) -> Path:
+    """Time histories of the selected cases as one long-form Parquet file (``case_index``, t, ...).
+
+    ``cases``: a list of case dicts or a :class:`tmjax.sweep.CaseSpace`.
+    """
     from .api import trajectory
     from .solve import SolverSettings
 
@@ -68,12 +185,13 @@ def write_histories(cases: list[dict], indices, out: Path, *, settings_kwargs=No
     frames = []
     for i in indices:
         if not 0 <= i < len(cases):
-            raise ValueError(f"--histories: case index {i} outside 0..{len(cases) - 1}")
-        h = trajectory(cases[i], n=n, settings=settings)
+            raise SweepError(f"--histories: case index {i} outside 0..{len(cases) - 1}")
+        case = cases[i] if isinstance(cases, list) else cases.cases(i, i + 1)[0]
+        h = trajectory(case, n=n, settings=settings)
         h.insert(0, "case_index", i)
         frames.append(h)
     path = out.with_name(out.stem + ".histories.parquet")
-    _write_atomic(pd.concat(frames, ignore_index=True), path)
+    _write_atomic(pd.concat(frames, ignore_index=True), path, meta)
     return path
 
 
@@ -88,77 +206,345 @@ def _effective_settings(settings_kwargs: dict) -> dict:
     return {f.name: getattr(settings, f.name) for f in dataclasses.fields(SolverSettings)}
 
 
-def run_sweep(cases: list[dict], out: Path, *, settings_kwargs=None, chunk_size=64, workers=None,
-              resume=False, scheduler=None, metadata=None, progress=True, fmt="parquet") -> pd.DataFrame:
-    """Run ``cases`` chunk by chunk into ``out`` (see the module docstring); return all rows."""
+def _part_name(start: int, stop: int) -> str:
+    return f"part-{start:012d}-{stop:012d}.parquet"
+
+
+def _say(msg: str) -> None:
+    print(f"tmjax sweep: {msg}", file=sys.stderr, flush=True)
+
+
+def _read_manifest(parts_dir: Path) -> dict | None:
+    path = parts_dir / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+        if not isinstance(manifest, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise SweepError(f"{path}: unreadable manifest ({exc}); run without --resume to start "
+                         "over") from None
+    return manifest
+
+
+_COMPARED = (("format", "part format"), ("spec_sha256", "spec file (SHA-256)"),
+             ("cases_sha256", "expanded cases (SHA-256)"), ("n_cases", "number of cases"),
+             ("chunk_size", "chunk size"), ("solver_settings", "solver settings"),
+             ("tmjax_version", "tmjax version"))
+
+
+def _check_manifest(found: dict, header: dict, parts_dir: Path) -> None:
+    for key, what in _COMPARED:
+        if found.get(key) != header[key]:
+            hint = (f"resume with --chunk-size {found.get('chunk_size')}, or "
+                    if key == "chunk_size" and isinstance(found.get("chunk_size"), int) else "")
+            raise SweepError(f"--resume: the {what} differs from the run that wrote {parts_dir} "
+                             f"({_short(found.get(key))} there, {_short(header[key])} now); "
+                             f"{hint}run without --resume to start over")
+
+
+def _short(v) -> str:
+    text = json.dumps(v, sort_keys=True) if not isinstance(v, str) else v
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _verify_part(path: Path, rec: dict, header: dict) -> str | None:
+    """None if the part file matches its record and the manifest, else why not."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return "file missing"
+    if hashlib.sha256(data).hexdigest() != rec["sha256"]:
+        return "SHA-256 differs from the manifest (corrupt, truncated or replaced)"
+    try:
+        table = pq.read_table(pa.BufferReader(data))
+        meta = json.loads(table.schema.metadata[b"tmjax"])
+    except Exception as exc:  # unreadable Parquet or metadata
+        return f"unreadable ({type(exc).__name__})"
+    if meta.get("start") != rec["start"] or meta.get("stop") != rec["stop"] \
+            or meta.get("cases_sha256") != header["cases_sha256"]:
+        return "foreign part (its own metadata names another range or sweep)"
+    if table.num_rows != rec["stop"] - rec["start"] or rec["rows"] != table.num_rows:
+        return f"{table.num_rows} rows for cases {rec['start']}..{rec['stop'] - 1}"
+    idx = table.column("case_index").to_pylist() if "case_index" in table.column_names else None
+    if idx != list(range(rec["start"], rec["stop"])):
+        return "case_index column does not match its range"
+    return None
+
+
+def _verified_parts(parts_dir: Path, header: dict, chunks: dict) -> dict:
+    """Resume: {start: record} of the parts that pass every check; the rest are removed."""
+    records = {}
+    journal = parts_dir / JOURNAL
+    lines = journal.read_text(errors="replace").splitlines() if journal.exists() else []
+    for lineno, line in enumerate(lines, 1):
+        try:
+            rec = json.loads(line)
+            start, stop = rec["start"], rec["stop"]
+            ok = (isinstance(rec, dict) and chunks.get(start) == stop
+                  and rec.get("file") == _part_name(start, stop)
+                  and isinstance(rec.get("sha256"), str) and isinstance(rec.get("rows"), int))
+        except (ValueError, KeyError, TypeError):
+            ok = False
+        if not ok:
+            _say(f"{journal.name} line {lineno}: not a valid part record (ignored)")
+            continue
+        records[start] = rec
+    good = {}
+    for start, rec in sorted(records.items()):
+        why = _verify_part(parts_dir / rec["file"], rec, header)
+        if why is None:
+            good[start] = rec
+        else:
+            _say(f"part {rec['file']} (cases {start}..{rec['stop'] - 1}): {why}; rerunning it")
+    keep = {rec["file"] for rec in good.values()}
+    for p in parts_dir.glob("part-*.parquet"):
+        if p.name not in keep:
+            if p.name not in {r["file"] for r in records.values()}:
+                _say(f"part {p.name}: no record in the manifest; rerunning its cases")
+            p.unlink()
+    return good
+
+
+def _clean(parts_dir: Path) -> None:
+    """Remove the files a sweep writes in its parts folder (and nothing else)."""
+    for pattern in ("part-*.parquet", ".part-*.tmp", MANIFEST, JOURNAL, f".{MANIFEST}.*.tmp"):
+        for p in parts_dir.glob(pattern):
+            if p.is_file() or p.is_symlink():
+                p.unlink()
+
+
+def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=64, workers=None,
+              resume=False, scheduler=None, metadata=None, progress=True, fmt="parquet",
+              overwrite=False, limits=None, collect=True, spec_sha256=None, cases_sha256=None,
+              scheduler_timeout: float = 10.0):
+    """Run ``cases`` chunk by chunk into ``out`` (see the module docstring).
+
+    Parameters
+    ----------
+    cases : list of case dicts, DataFrame, or :class:`tmjax.sweep.CaseSpace` (streamed)
+    spec_sha256, cases_sha256 : identity of the run (the CLI passes both; cases_sha256 is
+        computed, validating every case, when not given)
+    limits : :class:`tmjax.sweep.Limits` (memory estimate of the case data held at once)
+    collect : return all rows as a DataFrame (else a summary dict: ``n`` and ``status``
+        counts; the rows are only in ``out``)
+    """
     from . import __version__
     from .api import OUTPUT_COLUMNS
     from .cases import FIELDS
+    from .sweep import BYTES_PER_ROW, VALIDATION_BLOCK, Limits, ListCases
 
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) \
+            or not 1 <= chunk_size <= MAX_CHUNK_SIZE:
+        raise SweepError(f"--chunk-size {chunk_size!r}: must be an integer in [1, {MAX_CHUNK_SIZE}]")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or not 1 <= workers <= 4096):
+        raise SweepError(f"--workers {workers!r}: must be an integer in [1, 4096]")
+    if fmt not in ("parquet", "csv"):
+        raise SweepError(f"format {fmt!r}; valid: ['parquet', 'csv']")
+    space = cases if hasattr(cases, "frame") and hasattr(cases, "check") else ListCases(cases)
+    n = len(space)
     settings_kwargs = dict(settings_kwargs or {})
+    solver_settings = _effective_settings(settings_kwargs)
     out = Path(out)
     parts_dir = out.with_name(out.name + ".parts")
-    parts_dir.mkdir(parents=True, exist_ok=True)
-    chunks = [cases[i:i + chunk_size] for i in range(0, len(cases), chunk_size)]
-    names = [parts_dir / f"part-{k:06d}.parquet" for k in range(len(chunks))]
-    if not resume:
-        for p in parts_dir.glob("part-*.parquet*"):
-            p.unlink()
-    todo = [k for k in range(len(chunks)) if not names[k].exists()]
+    starts = list(range(0, n, chunk_size))
+    chunks = {s: min(s + chunk_size, n) for s in starts}
     if workers is None:  # one worker per core, never more than there are chunks to run
-        workers = max(1, min(os.cpu_count() or 1, len(todo)))
+        workers = max(1, min(os.cpu_count() or 1, len(starts)))
+    in_flight = 1 if (workers == 1 and not scheduler) else 2 * workers
+    limits = limits or Limits()
+    limits.check_memory(
+        (min(n, VALIDATION_BLOCK) + in_flight * chunk_size + (n if collect else 0)) * BYTES_PER_ROW,
+        f"a sweep of {n:,} cases with --chunk-size {chunk_size} and {in_flight} chunk(s) in "
+        f"flight{' (result collected in memory)' if collect else ''}")
+    if spec_sha256:  # before the cases are hashed: a bad -o fails at once
+        check_output_file(out, identity={"spec_sha256": spec_sha256}, overwrite=overwrite, fmt=fmt)
+    identity = {"spec_sha256": spec_sha256, "cases_sha256": cases_sha256}
+    if cases_sha256 is None:
+        cases_sha256 = space.check()  # validates every case (block by block)
+    identity["cases_sha256"] = cases_sha256
+    check_output_file(out, identity=identity, overwrite=overwrite, fmt=fmt)
+    if os.path.lexists(parts_dir) and not parts_dir.is_dir():
+        raise SweepError(f"{parts_dir} exists and is not a directory")
+    header = {"format": FORMAT, "tmjax_version": __version__, "spec_sha256": spec_sha256,
+              "cases_sha256": cases_sha256, "n_cases": n, "chunk_size": chunk_size,
+              "solver_settings": solver_settings}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    parts_dir.mkdir(exist_ok=True)
+    found = _read_manifest(parts_dir) if resume else None
+    if found is not None:
+        _check_manifest(found, header, parts_dir)
+        good = _verified_parts(parts_dir, header, chunks)
+    else:
+        if resume and any(parts_dir.glob("part-*.parquet")):
+            _say(f"{parts_dir} has no manifest; its parts cannot be verified and are rerun")
+        _clean(parts_dir)
+        _write_text_atomic(parts_dir / MANIFEST, json.dumps(header, indent=1))
+        (parts_dir / JOURNAL).write_text("")
+        good = {}
+    todo = [s for s in starts if s not in good]
+    workers = max(1, min(workers, len(todo))) if todo else 1
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(cases), initial=len(cases) - sum(len(chunks[k]) for k in todo),
-                   unit="case", desc="tmjax sweep")
+        bar = tqdm(total=n, initial=n - sum(chunks[s] - s for s in todo), unit="case",
+                   desc="tmjax sweep", file=sys.stderr)
+    journal = open(parts_dir / JOURNAL, "a")  # noqa: SIM115 (closed below)
 
-    def done(k, df):
-        df.insert(0, "case_index", range(k * chunk_size, k * chunk_size + len(df)))
-        _write_atomic(df, names[k])
+    def done(start, df):
+        stop = chunks[start]
+        if len(df) != stop - start:
+            raise SweepError(f"chunk {start}..{stop - 1}: {len(df)} rows returned")
+        df.insert(0, "case_index", range(start, stop))
+        name = _part_name(start, stop)
+        digest = _write_atomic(df, parts_dir / name, {"start": start, "stop": stop,
+                                                      "cases_sha256": cases_sha256,
+                                                      "spec_sha256": spec_sha256})
+        rec = {"start": start, "stop": stop, "rows": len(df), "sha256": digest, "file": name}
+        journal.write(json.dumps(rec) + "\n")
+        journal.flush()
+        os.fsync(journal.fileno())
+        good[start] = rec
         if bar is not None:
             bar.update(len(df))
 
+    try:
+        _run_chunks(space, todo, chunks, done, settings_kwargs, chunk_size, workers, scheduler,
+                    scheduler_timeout)
+    finally:
+        journal.close()
+        if bar is not None:
+            bar.close()
+    units = {f.name: f.unit for f in FIELDS} | OUTPUT_COLUMNS
+    meta = {"tmjax_version": __version__, "solver_settings": solver_settings, "units": units,
+            "spec_sha256": spec_sha256, "cases_sha256": cases_sha256, "n_cases": n,
+            "chunk_size": chunk_size, **(metadata or {})}
+    if spec_sha256:
+        meta.setdefault("spec_sha256_16", spec_sha256[:16])
+    status = _assemble(out, parts_dir, good, n, meta, fmt)
+    _write_text_atomic(parts_dir / MANIFEST, json.dumps(
+        {**header, "complete": True, "parts": [good[s] for s in sorted(good)]}, indent=1))
+    if collect:
+        return pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
+    return {"n": n, "status": status}
+
+
+def _run_chunks(space, todo, chunks, done, settings_kwargs, chunk_size, workers, scheduler,
+                scheduler_timeout):
+    """Simulate the chunks ``todo`` (starts), at most two per worker in flight."""
+    if not todo:
+        return
     if scheduler:
         from dask.distributed import Client
         from dask.distributed import as_completed as dask_completed
 
-        client = Client(scheduler) if isinstance(scheduler, str) else scheduler
-        futures = {client.submit(_simulate_chunk, chunks[k], settings_kwargs, chunk_size, pure=False): k
-                   for k in todo}
-        for fut in dask_completed(futures):
-            done(futures[fut], fut.result())
+        if isinstance(scheduler, str):
+            try:
+                client = Client(scheduler, timeout=scheduler_timeout)
+            except (OSError, TimeoutError) as exc:
+                raise SweepError(f"--scheduler {scheduler}: cannot connect within "
+                                 f"{scheduler_timeout:g} s ({type(exc).__name__})") from None
+        else:
+            client = scheduler
+        pending = iter(todo)
+        window = 2 * max(1, len(client.scheduler_info().get("workers", {})) or 1)
+        futures = {}
+
+        def submit(s):
+            fut = client.submit(_simulate_chunk, space.frame(s, chunks[s]), settings_kwargs,
+                                chunk_size, pure=False)
+            futures[fut] = s
+            return fut
+
+        stream = dask_completed([submit(s) for s, _ in zip(pending, range(window))])
+        for fut in stream:
+            done(futures.pop(fut), fut.result())
+            nxt = next(pending, None)
+            if nxt is not None:
+                stream.add(submit(nxt))
+        if isinstance(scheduler, str):
+            client.close()
     elif workers > 1:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                  initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(_simulate_chunk, chunks[k], settings_kwargs, chunk_size): k for k in todo}
-            for fut in as_completed(futures):
-                done(futures[fut], fut.result())
-    else:
-        for k in todo:
-            done(k, _simulate_chunk(chunks[k], settings_kwargs, chunk_size))
-    if bar is not None:
-        bar.close()
-    result = pd.concat([pd.read_parquet(p) for p in names], ignore_index=True)
-    units = {f.name: f.unit for f in FIELDS} | OUTPUT_COLUMNS
-    meta = {"tmjax_version": __version__, "solver_settings": _effective_settings(settings_kwargs), "units": units,
-            **(metadata or {})}
-    if fmt == "csv":
-        tmp = out.with_suffix(out.suffix + ".tmp")
-        result.to_csv(tmp, index=False)
-        out.with_name(out.name + ".meta.json").write_text(json.dumps(meta, indent=2))
-        os.replace(tmp, out)
-    else:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+            pending = iter(todo)
+            futures = {}
 
-        table = pa.Table.from_pandas(result, preserve_index=False)
-        table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                               b"tmjax": json.dumps(meta).encode()})
-        tmp = out.with_suffix(out.suffix + ".tmp")
-        pq.write_table(table, tmp)
-        os.replace(tmp, out)
-    return result
+            def submit(s):
+                futures[pool.submit(_simulate_chunk, space.frame(s, chunks[s]), settings_kwargs,
+                                    chunk_size)] = s
+
+            for s, _ in zip(pending, range(2 * workers)):
+                submit(s)
+            while futures:
+                finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    done(futures.pop(fut), fut.result())
+                    nxt = next(pending, None)
+                    if nxt is not None:
+                        submit(nxt)
+    else:
+        for s in todo:
+            done(s, _simulate_chunk(space.frame(s, chunks[s]), settings_kwargs, chunk_size))
+
+
+def _assemble(out: Path, parts_dir: Path, parts: dict, n: int, meta: dict, fmt: str) -> dict:
+    """Check that the parts are exactly cases 0..n-1 and write ``out`` from them, one part
+    at a time (each part's SHA-256 checked again as it is read); return status counts."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    expect = 0
+    for start in sorted(parts):
+        rec = parts[start]
+        if start != expect or rec["stop"] <= start or rec["rows"] != rec["stop"] - start:
+            raise SweepError(f"parts do not cover cases 0..{n - 1} exactly (at case {expect}); "
+                             "nothing written")
+        expect = rec["stop"]
+    if expect != n:
+        raise SweepError(f"parts cover cases 0..{expect - 1} of 0..{n - 1}; nothing written")
+    status: dict = {}
+    tmp = _tmp_beside(out)
+    writer = None
+    schema = None
+    try:
+        for start in sorted(parts):
+            rec = parts[start]
+            data = (parts_dir / rec["file"]).read_bytes()
+            if hashlib.sha256(data).hexdigest() != rec["sha256"]:
+                raise SweepError(f"part {rec['file']} changed while the sweep was assembled; "
+                                 "rerun with --resume")
+            table = pq.read_table(pa.BufferReader(data)).replace_schema_metadata(None)
+            if table.column("case_index").to_pylist() != list(range(start, rec["stop"])):
+                raise SweepError(f"part {rec['file']}: case_index does not match its range")
+            for k, v in pd.Series(table.column("status").to_pylist()).value_counts().items():
+                status[k] = status.get(k, 0) + int(v)
+            if schema is None:
+                schema = table.schema
+            elif table.schema != schema:
+                table = table.cast(schema)
+            if fmt == "csv":
+                table.to_pandas().to_csv(tmp, mode="a", header=writer is None, index=False)
+                writer = True
+            else:
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, schema.with_metadata(
+                        {b"tmjax": json.dumps(meta).encode()}))
+                writer.write_table(table)
+        if fmt != "csv":
+            writer.close()
+        if fmt == "csv":
+            _write_text_atomic(out.with_name(out.name + ".meta.json"), json.dumps(meta, indent=2))
+        _fsync_replace(tmp, out)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return status

@@ -380,6 +380,8 @@ def updraft_ratio(r1, latitude, nu0, alpha, beta) -> np.ndarray:
     params = np.stack([np.broadcast_to(np.asarray(a, dtype=float), np.shape(r1))
                        for a in (r1, latitude, nu0, alpha, beta)], axis=-1).reshape(-1, 5)
     unique, inverse = np.unique(params, axis=0, return_inverse=True)
+    size = max(8, 1 << (len(unique) - 1).bit_length())  # few array shapes: few eager compiles
+    unique = np.concatenate([unique, np.repeat(unique[:1], size - len(unique), axis=0)])
     t = Tornado(vmax=1.0, r1=jnp.asarray(unique[:, 0]), latitude=jnp.asarray(unique[:, 1]),
                 nu0=jnp.asarray(unique[:, 2]), alpha=jnp.asarray(unique[:, 3]),
                 beta=jnp.asarray(unique[:, 4]))

@@ -6,55 +6,130 @@ Exit codes: 0 success; 2 bad input (one-line reason on stderr); 1 any other fail
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
-from collections import Counter
 from pathlib import Path
 
 
+_SCHEDULER = re.compile(r"(tcp|tls|inproc|ucx|ws|wss)://[A-Za-z0-9_.\-\[\]:%]{1,253}")
+#: Most case indices --histories accepts (each is one time history computed and stored).
+MAX_HISTORIES = 1000
+
+
+def _histories(text: str | None) -> list[int]:
+    """--histories "3,7,12" -> [3, 7, 12]: non-negative integers, no repeats, at most
+    MAX_HISTORIES (the range against the case count is checked once that is known)."""
+    if text is None:
+        return []
+    items = [t.strip() for t in text.split(",")]
+    if not items or any(not re.fullmatch(r"[0-9]{1,12}", t) for t in items):
+        raise ValueError(f"--histories {text[:40]!r}: expected comma-separated case indices "
+                         "(non-negative integers), e.g. 0,5,17")
+    idx = [int(t) for t in items]
+    if len(set(idx)) != len(idx):
+        raise ValueError(f"--histories: case index repeated in {text[:40]!r}")
+    if len(idx) > MAX_HISTORIES:
+        raise ValueError(f"--histories: {len(idx)} indices, at most {MAX_HISTORIES}")
+    return idx
+
+
+def _check_sweep_flags(args) -> None:
+    """Every command-line flag of ``tmjax sweep`` checked before the spec is even read."""
+    from .batch import MAX_CHUNK_SIZE
+
+    if not 1 <= args.chunk_size <= MAX_CHUNK_SIZE:
+        raise ValueError(f"--chunk-size {args.chunk_size}: must be an integer in [1, {MAX_CHUNK_SIZE}]")
+    if args.workers is not None and not 1 <= args.workers <= 4096:
+        raise ValueError(f"--workers {args.workers}: must be an integer in [1, 4096]")
+    if args.max_cases is not None and not 1 <= args.max_cases <= 10**12:
+        raise ValueError(f"--max-cases {args.max_cases}: must be an integer in [1, 1e12]")
+    if args.max_memory_gb is not None and not 0 < args.max_memory_gb <= 1e6:
+        raise ValueError(f"--max-memory-gb {args.max_memory_gb}: must be a number in (0, 1e6]")
+    if not 0 < args.scheduler_timeout <= 3600:
+        raise ValueError(f"--scheduler-timeout {args.scheduler_timeout}: must be in (0, 3600] s")
+    if args.scheduler is not None and not _SCHEDULER.fullmatch(args.scheduler):
+        raise ValueError(f"--scheduler {args.scheduler[:60]!r}: expected an address like "
+                         "tcp://host:8786")
+    if args.output is not None and (not args.output.strip() or args.output.endswith(("/", os.sep))):
+        raise ValueError(f"-o {args.output!r}: expected a file path, not a directory")
+    _histories(args.histories)
+
+
 def _cmd_sweep(args) -> int:
-    from .sweep import expand_spec, load_spec, spec_hash
+    from .batch import check_output_file, run_sweep, write_histories
+    from .sweep import limits_of, load_spec, output_path, plan_spec, spec_sha256
 
-    for name in ("chunk_size", "workers"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise ValueError(f"--{name.replace('_', '-')} {value}: must be an integer >= 1")
+    _check_sweep_flags(args)
+    histories = _histories(args.histories)
     spec = load_spec(args.spec)
-    cases = expand_spec(spec)
+    limits = limits_of(spec, max_cases=args.max_cases, max_memory_gb=args.max_memory_gb)
+    space = plan_spec(spec, limits)
+    for i in histories:
+        if not i < len(space):
+            raise ValueError(f"--histories: case index {i} outside 0..{len(space) - 1}")
     solver = dict(spec.get("solver", {}))
-    from .solve import SolverSettings
-
-    SolverSettings(**solver)  # validate before any compute
-    out = Path(args.output or spec.get("output", {}).get("path", f"out/{Path(args.spec).stem}.parquet"))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    from .batch import run_sweep
-
-    result = run_sweep(
-        cases, out, settings_kwargs=solver, chunk_size=args.chunk_size, workers=args.workers,
-        resume=args.resume, scheduler=args.scheduler,
-        metadata={"spec": str(args.spec), "spec_name": spec.get("name", Path(args.spec).stem),
-                  "spec_sha256_16": spec_hash(args.spec)},
-        progress=not args.quiet, fmt="csv" if args.csv else "parquet",
+    suffix = ".csv" if args.csv else ".parquet"
+    if args.output is not None:
+        out = Path(args.output)
+    else:
+        out = output_path(spec, args.spec) or Path("out") / f"{Path(args.spec).stem}{suffix}"
+    sha = spec_sha256(args.spec)
+    fmt = "csv" if args.csv else "parquet"
+    check_output_file(out, identity={"spec_sha256": sha}, overwrite=args.overwrite, fmt=fmt)
+    if histories:
+        check_output_file(out.with_name(out.stem + ".histories.parquet"),
+                          identity={"spec_sha256": sha}, overwrite=args.overwrite,
+                          what="histories file")
+    meta = {"spec": str(args.spec), "spec_name": spec.get("name", Path(args.spec).stem),
+            "spec_sha256_16": sha[:16]}
+    summary = run_sweep(
+        space, out, settings_kwargs=solver, chunk_size=args.chunk_size, workers=args.workers,
+        resume=args.resume, scheduler=args.scheduler, metadata=meta,
+        progress=not args.quiet, fmt=fmt, overwrite=args.overwrite, limits=limits,
+        collect=False, spec_sha256=sha, scheduler_timeout=args.scheduler_timeout,
     )
-    if args.histories:
-        from .batch import write_histories
-
-        idx = [int(i) for i in args.histories.split(",")]
-        print(f"time histories -> {write_histories(cases, idx, out, settings_kwargs=solver)}")
-    counts = Counter(result["status"])
-    print(f"{len(result)} cases -> {out}; status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    if histories:
+        path = write_histories(space, histories, out, settings_kwargs=solver,
+                               meta={**meta, "spec_sha256": sha})
+        print(f"time histories -> {path}")
+    counts = summary["status"]
+    print(f"{summary['n']} cases -> {out}; status: "
+          + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     if args.show:
-        cols = ["case_index", "missile", "vmax", "max_speed", "range", "max_height", "status"]
-        print(result[[c for c in cols if c in result]].to_string(index=False))
+        _show_result(out, fmt, summary["n"])
     return 0
+
+
+def _show_result(out: Path, fmt: str, n: int, limit: int = 200) -> None:
+    """Print the first ``limit`` rows of the result (read from the file, not all of it)."""
+    import pandas as pd
+
+    cols = ["case_index", "missile", "vmax", "max_speed", "range", "max_height", "status"]
+    if fmt == "csv":
+        head = pd.read_csv(out, nrows=limit)
+    else:
+        import pyarrow.parquet as pq
+
+        batch = next(pq.ParquetFile(out).iter_batches(batch_size=limit, columns=cols))
+        head = batch.to_pandas()
+    print(head[[c for c in cols if c in head]].to_string(index=False))
+    if n > limit:
+        print(f"... {n - limit} more rows in {out}")
 
 
 def _cmd_sensitivity(args) -> int:
     from .sensitivity import sensitivity
     from .sweep import expand_spec, load_spec
 
-    cases = expand_spec(load_spec(args.spec))
-    df = sensitivity(cases, outputs=tuple(args.outputs.split(",")), wrt=tuple(args.wrt.split(",")))
     out = Path(args.output)
+    if out.is_dir() or args.output.endswith(("/", os.sep)):
+        raise ValueError(f"-o {args.output}: is a directory; give a .parquet or .csv file path")
+    outputs, wrt = tuple(args.outputs.split(",")), tuple(args.wrt.split(","))
+    if not all(outputs) or not all(wrt):
+        raise ValueError("--outputs/--wrt: expected comma-separated names, e.g. max_speed,range")
+    cases = expand_spec(load_spec(args.spec))
+    df = sensitivity(cases, outputs=outputs, wrt=wrt)
     out.parent.mkdir(parents=True, exist_ok=True)
     (df.to_csv(out, index=False) if out.suffix == ".csv" else df.to_parquet(out, index=False))
     print(f"{len(df)} cases -> {out}")
@@ -142,6 +217,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--show", action="store_true", help="print the result table")
     p.add_argument("--histories", help="comma-separated case indices whose time histories to save "
                    "(long-form Parquet OUT.histories.parquet)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing OUT that is not a tmjax result of this spec")
+    p.add_argument("--max-cases", type=int, default=None,
+                   help="largest case count accepted (default 10^7, or the spec's [limits])")
+    p.add_argument("--max-memory-gb", type=float, default=None,
+                   help="largest estimated case data held in memory, GB (default 2)")
+    p.add_argument("--scheduler-timeout", type=float, default=10.0,
+                   help="seconds to wait for the --scheduler to answer (default 10)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
 
@@ -190,6 +273,9 @@ def main(argv=None) -> int:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"tmjax {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except OSError as exc:  # disk full, permissions, ...: a one-line reason, exit 1
+        print(f"tmjax {args.command}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
