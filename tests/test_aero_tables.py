@@ -30,7 +30,8 @@ REQUIRED_KEYS = ("table", "title", "report_lines", "status", "body", "reynolds_r
 
 @pytest.mark.parametrize("table", PRINTED)
 def test_every_printed_table_loads_with_provenance(table):
-    """self: every table the issue lists exists, validates, and carries its provenance keys."""
+    """self: every printed Appendix C table (and Table 4-7) exists, validates, and carries its
+    provenance keys."""
     t = load_table(table)
     meta = t.info.metadata
     for key in REQUIRED_KEYS:
@@ -60,7 +61,8 @@ def test_c7_truncated():
 
 
 def test_known_ocr_corrections_applied_report():
-    """report / MODEL_NOTES §2.2: spot checks of corrected cells, with the printed value logged."""
+    """report: spot checks of corrected cells, with the printed value logged
+    (docs/model.md §table-corrections, §table-4-7)."""
     def value(table, alpha, col, phi=None):
         t = load_table(table)
         ib = 0 if phi is None else int(np.nonzero(np.asarray(t.phi_deg) == phi)[0][0])
@@ -79,7 +81,8 @@ def test_known_ocr_corrections_applied_report():
 
 
 def test_table_4_7_regenerated_from_C25_C26_report():
-    """report cross-check (MODEL_NOTES §2.3): C_m(4-7) = C_n + 0.5 C_N + b C_A from C-25/C-26."""
+    """report cross-check (docs/model.md §table-4-7): C_m(4-7) = C_n + 0.5 C_N + b C_A from
+    C-25/C-26."""
     t47 = load_table("4-7")
     for src, phi, b in (("C-25", 0.0, -0.179), ("C-26", 90.0, -0.0815)):
         t = load_table(src)
@@ -174,7 +177,8 @@ def _random_dirs(n, seed=0):
 
 @pytest.mark.parametrize("key", ["pipe12", "car", "plank"])
 def test_reflection_symmetry_analytic(key):
-    """analytic: F(S d) = S F(d), M(S d) = det(S) S M(d) for every reflection S (MODEL_NOTES §1.3.6)."""
+    """analytic: F(S d) = S F(d), M(S d) = det(S) S M(d) for every reflection S
+    (docs/model.md §symmetry)."""
     model = aero_model(key)
     for d in _random_dirs(20, seed=1):
         base = aero_loads(model, -20.0 * jnp.asarray(d), jnp.zeros(3), **KW)
@@ -236,7 +240,8 @@ def test_wind_along_body_axis_degenerate():
 
 
 def test_damping_coefficients_from_tables():
-    """self (MODEL_NOTES D3 derived values): C_q2 = 0.550, C_q3 = 0.201 (car); 0.155, 0.0117 (plank)."""
+    """self (docs/model.md §damping, values derived by hand from the tables): C_q2 = 0.550,
+    C_q3 = 0.201 (car); 0.155, 0.0117 (plank)."""
     car = np.asarray(aero_model("car").damping)
     plank = np.asarray(aero_model("plank").damping)
     assert np.allclose(car, [0.0, 0.550, 0.201], atol=2e-3)

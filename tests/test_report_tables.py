@@ -4,8 +4,8 @@ Every included row of the report case files is run with the report's formulation
 (``jpl1978``) and the primary reading, and compared with the printed values. The
 per-row tolerances in ``validation/tolerances.csv`` are the agreement reached by tmjax
 0.1.0 (``validation/report_comparison.csv``) rounded up plus one percentage point, so
-any regression of more than 1 point on any row fails. Class targets (from the issue and
-MODEL_NOTES §7) are asserted separately.
+any regression of more than 1 point on any row fails. Class targets (the car 3-DOF rows,
+docs/model.md §latitude; Table 4-3) are asserted separately.
 """
 
 from pathlib import Path
@@ -34,7 +34,8 @@ def test_every_row_within_its_locked_tolerance(comparison):
 
 
 def test_car_3dof_rows_within_two_percent(comparison):
-    """MODEL_NOTES §7: a direct implementation reproduces car 3-DOF runs 4-9, 24 to ~1 %."""
+    """report: car 3-DOF runs 4-9, 24 depend only on the wind field and the printed C_D A/W;
+    at latitude 35 deg they reproduce to ~1 % (docs/model.md §latitude)."""
     car3 = comparison[(comparison["table"] == "4-11") & (comparison["dof"] == 3)
                       & comparison["run"].isin([4, 5, 7, 8, 9, 24])
                       & comparison["quantity"].isin(["max_speed", "max_height", "impact_time"])]

@@ -39,7 +39,8 @@ def test_car_inertia_reproduces_table_4_9_report():
     """report (Tables 4-8, 4-9; line 1462): parts -> inertia about the body origin within 1 %.
 
     Table 4-9 is the inertia about the body-coordinate origin (centroid of volume), not
-    about the CG (MODEL_NOTES §3.3); CG 0.2 ft forward of and 0.9 ft below the centroid.
+    about the CG (docs/model.md §mass-properties); CG 0.2 ft forward of and 0.9 ft below the
+    centroid.
     """
     mp = mass_properties_of("car")
     assert mp.mass / POUND_MASS == pytest.approx(4001.0)
@@ -94,7 +95,7 @@ def test_euler_matrix_matches_B3_and_conventions():
         assert np.allclose(T, b3_matrix(psi, theta, phi), atol=1e-12)
         assert np.allclose(T @ T.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(T) == pytest.approx(1.0)
-    # pitch 45, yaw 180: nose west and up (MODEL_NOTES D16 test a)
+    # pitch 45, yaw 180: nose west and up (docs/model.md §kinematics)
     T = np.asarray(rotation_matrix(quaternion_from_euler(180.0, 45.0, 0.0)))
     assert np.allclose(T[:, 0], [-np.sqrt(0.5), 0.0, np.sqrt(0.5)], atol=1e-12)
     # yaw 90: nose due south ("perpendicular to the storm direction")
@@ -134,7 +135,8 @@ def test_quaternion_round_trips():
 
 
 def test_kinematics_T_dot_equals_T_omega_cross():
-    """analytic: q_dot = 1/2 q (x) (0, omega) gives T_dot = T [omega]x (MODEL_NOTES D16 test b)."""
+    """analytic: q_dot = 1/2 q (x) (0, omega) gives T_dot = T [omega]x (Appendix B, B-5 made
+    consistent with B-6; docs/model.md §kinematics)."""
     rng = np.random.default_rng(5)
     for _ in range(10):
         q = jnp.asarray(rng.normal(size=4))

@@ -1,4 +1,4 @@
-"""Wind-field checks (report Section I-B, II-B-1; MODEL_NOTES §1.2)."""
+"""Wind-field checks (report Section I-B, II-B-1; docs/model.md §wind-field)."""
 
 import jax
 import jax.numpy as jnp
@@ -70,13 +70,15 @@ def test_profiles_limits_analytic():
         assert np.allclose(np.asarray(v), 0.0, atol=1e-12)
     assert float(translation_factor(0.0, T)) == 0.0
     assert float(translation_factor(1000.0, T)) == pytest.approx(1.0, abs=1e-12)
-    # MODEL_NOTES §1.2.5 [DERIVED] values at 35 deg: 0.47 at 1 ft, 0.855 at 3 ft, 0.998 at 10 ft
+    # values derived by hand from II-B-1 at 35 deg (docs/model.md §translation-factor):
+    # 0.47 at 1 ft, 0.855 at 3 ft, 0.998 at 10 ft
     for z, f in [(1.0, 0.47), (3.0, 0.855), (10.0, 0.998)]:
         assert float(translation_factor(z * FOOT, T)) == pytest.approx(f, abs=5e-3)
 
 
 def test_swirl_values_report_notes():
-    """self/derived (MODEL_NOTES §1.2.6): gamma = 8.338e-3 1/ft; v_hat(3, 10, 100 ft) = .730, .889, .954."""
+    """self/derived by hand from II-2 at 35 deg (docs/model.md §latitude): gamma = 8.338e-3 1/ft;
+    v_hat(3, 10, 100 ft) = .730, .889, .954."""
     assert float(gamma(T)) * FOOT == pytest.approx(8.338e-3, rel=1e-3)
     for z, v in [(3.0, 0.730), (10.0, 0.889), (100.0, 0.954)]:
         assert float(azimuthal_profile(z * FOOT, T)) == pytest.approx(v, abs=1.5e-3)
@@ -141,8 +143,8 @@ def test_continuity_residual_documented(region, r_frac, z_ft, bound):
     (eq. II-3), so (r u)_r + r w_z != 0. Relative to r w_z the residual is ~1 % below
     2 ft, peaks at -38 % at z = alpha (where p_L = beta overestimates p by 56 %), falls to
     -6 % at 10 ft and vanishes aloft (p_H = z + beta is exact to e^{-z/alpha}). w itself,
-    the integral, is less affected (MODEL_NOTES §1.2.3: +1.5 % at 1 ft, -8 % at 3.5 ft,
-    -12 % at 10 ft); w is tiny below 10 ft (w/V_max ~ 0.005 at alpha), so the effect on
+    the integral, is less affected (docs/model.md §vertical-velocity: +1.5 % at 1 ft, -8 % at
+    3.5 ft, -12 % at 10 ft); w is tiny below 10 ft (w/V_max ~ 0.005 at alpha), so the effect on
     trajectories is small. tmjax keeps the report's w (reproduction).
     """
     res, scale = _continuity_residual(r_frac * float(T.r1), z_ft * FOOT, T)

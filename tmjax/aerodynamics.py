@@ -8,9 +8,9 @@ model wind axes (M1, M2, M3) = (-C_roll, +C_m, -C_n) (line 576: the first and th
 minus the aerodynamic rolling and yawing moments).
 
 Symmetry mapping (report: "sign factors are obtained by using the quadrant number ... as
-an index in a short table"; the SGNA/SGNP tables are lost in the OCR, MODEL_NOTES §1.3.4,
-§1.3.6, D14). For a body with three symmetry planes and its moment centre at the symmetry
-centre — and a fortiori for a cylinder — a reflection S = diag(+-1, +-1, +-1) of the
+an index in a short table", line 608; the SGNA/SGNP tables are lost in the OCR:
+docs/model.md §symmetry). For a body with three symmetry planes and its moment centre at
+the symmetry centre — and a fortiori for a cylinder — a reflection S = diag(+-1, +-1, +-1) of the
 oncoming-wind direction d = -v_rel/|v_rel| (body axes) maps forces as F(S d) = S F(d) and
 moments as M(S d) = det(S) S M(d). tmjax reflects d into the first octant, evaluates the
 tables there (pitch alpha' and roll phi' in [0, 90] deg), builds the wind triad of the
@@ -20,8 +20,8 @@ the sign change of C_L and C_m for tail-first attitudes.
 
 Angles: alpha' = angle between the body x-axis and the oncoming wind (the tables' psi);
 phi' = roll of the oncoming wind about body x, 0 when it lies in the body x-z plane and
-90 deg in the x-y plane (Table 4-7: phi = 0 is the car's side-mount sweep, MODEL_NOTES
-§1.3.5).
+90 deg in the x-y plane (Table 4-7: phi = 0 is the car's side-mount sweep;
+docs/model.md §table-4-7, §plank-roll).
 """
 
 from __future__ import annotations
@@ -49,12 +49,13 @@ _EPS = 1e-12
 class CylinderAero(eqx.Module):
     """Axisymmetric body: C_D, C_L, C_m and C_mq as functions of alpha in [0, 90] deg only.
 
-    Model-axis coefficients from a cylinder yaw-sweep table (MODEL_NOTES §1.3.5): model
-    C_D = tunnel C_D; model C_L (along u_w3) = tunnel C_S; model C_m (about u_w2) = tunnel
-    C_n (about the mid-point). The rate-damping derivative is C_mq(alpha) = -C_N(alpha)/6
-    with C_N = C_D sin(alpha) + C_L cos(alpha) (D2: strip theory of the broadside
-    normal force, consistent with II-8's C_q = C_N/6 and with the sample output's
-    CMQ = -.174 = -CD/6 at CD = 1.045, line 3840). Damping acts on the transverse rates.
+    Model-axis coefficients from a cylinder yaw-sweep table (docs/model.md
+    §tunnel-to-model): model C_D = tunnel C_D; model C_L (along u_w3) = tunnel C_S; model
+    C_m (about u_w2) = tunnel C_n (about the mid-point, §moment-reference). The
+    rate-damping derivative is C_mq(alpha) = -C_N(alpha)/6 with C_N = C_D sin(alpha) +
+    C_L cos(alpha) (docs/model.md §cmq: strip theory of the normal force, consistent with
+    II-8's C_q = C_N/6 and with the sample output's CMQ = -.174 = -CD/6 at CD = 1.045,
+    line 3840). Damping acts on the transverse rates.
     """
 
     alpha_deg: jnp.ndarray
@@ -128,7 +129,7 @@ def aero_loads(model, v_rel_body, omega_body, *, density, area, length) -> AeroR
     F = q A_ref (C_D u_w1 + C_S u_w2 + C_L u_w3),  q = rho |v_rel|^2 / 2   (II-6)
     M = q A_ref L_ref (-C_roll u_w1 + C_m u_w2 - C_n u_w3)                   (II-7)
     M_damp,i = (rho |v_rel| / 2) A_ref L_ref^2 C_q,i omega_i, opposing omega (II-8, II-9
-    with the missing omega factor restored; MODEL_NOTES §1.3.3).
+    with the missing omega factor restored; docs/model.md §damping).
 
     Parameters
     ----------
@@ -232,7 +233,7 @@ def average_normal_force(alpha_deg, cd, cl):
 
     The report's CNXZAV/CNXYAV inputs (card h) are "averages over pitch and yaw of the body
     axis normal and side force coefficients"; their values for the car and the plank are
-    not printed, so tmjax computes them from the tables (MODEL_NOTES D3).
+    not printed, so tmjax computes them from the tables (docs/model.md §damping).
     """
     a = np.deg2rad(np.asarray(alpha_deg))
     cn = np.asarray(cd) * np.sin(a) + np.asarray(cl) * np.cos(a)

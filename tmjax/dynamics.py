@@ -1,6 +1,6 @@
-"""Equations of motion: the 6-DOF rigid body and the 3-DOF point mass (report Section II-B-4, IV-C).
+"""Equations of motion: the 6-DOF rigid body and the 3-DOF point mass (report II-B-4, IV-C).
 
-Two 6-DOF formulations are provided (MODEL_NOTES D5):
+Three 6-DOF formulations are provided (docs/model.md §formulations):
 
 ``"newton-euler"`` (default, physically consistent)
     The CG translates, m dv_cg/dt = T F_aero + m g; the body rotates about the CG,
@@ -27,11 +27,11 @@ Two 6-DOF formulations are provided (MODEL_NOTES D5):
     missile"), i.e. -r_cg x W, and ``"jpl1978"`` reproduces that. For cylinders this is the
     same as reading the tables' "CG %" with the opposite sign (the inertia about O does not
     depend on the sign). ``"jpl1978-physical"`` keeps the report's structure with the
-    physical sign, for comparison (docs/validation).
+    physical sign, for comparison (``tmjax validate`` runs all three on the offset rows).
 
-The two agree exactly when the CG offset is zero (tested). In both, the relative wind is
-taken at the reference point only (MODEL_NOTES D24): omega x r enters through the rate
-damping of eq. II-9, not through the static coefficients.
+They agree exactly when the CG offset is zero (tested). In all, the relative wind is
+taken at the reference point only (eq. II-5; docs/model.md §relative-wind): omega x r
+enters through the rate damping of eq. II-9, not through the static coefficients.
 
 State: :class:`RigidBodyState` (position and velocity of the translated point — CG or O —
 in inertial axes, the body-to-inertial quaternion, and the angular momentum in body

@@ -5,9 +5,9 @@ case: mass properties (possibly with a CG offset), reference area and length, an
 aerodynamic model. Geometry and tables come from the catalogue (static); the mass and the
 CG offset are case fields and may be traced (so ``jax.grad`` with respect to them works).
 
-CG offset (report Section IV-B, line 1244: "produced by a point mass located at one end
-... added to the total weight"; MODEL_NOTES D7). For an offset c (fraction of the length,
-+ toward the nose) tmjax adds a point mass at x = sign(c) L/2:
+CG offset (report Section IV-A-2, line 1244: "produced by a point mass located at one end
+... added to the total weight"; docs/model.md §cg-offset). For an offset c (fraction of the
+length, + toward the nose) tmjax adds a point mass at x = sign(c) L/2:
 
 * ``"added-mass"`` (default, the literal reading): m_p = 2|c| m/(1 - 2|c|), total m + m_p;
 * ``"fixed-total"``: m_p = 2|c| m, the rest of the body scaled to m - m_p, total m.
@@ -84,7 +84,7 @@ def _reference_area(entry: dict, dims: dict) -> float:
 
 
 def _tunnel_to_model(table, out_of_plane: bool = False) -> dict:
-    """Model-axis coefficients of a yaw-sweep table (MODEL_NOTES §1.3.5).
+    """Model-axis coefficients of a yaw-sweep table (docs/model.md §tunnel-to-model).
 
     In-plane: model C_D = C_D; model C_L (along u_w3) = tunnel C_S; model C_m (about u_w2)
     = tunnel C_n. Out-of-plane (only with ``out_of_plane``): model side force C_S (along
@@ -97,7 +97,8 @@ def _tunnel_to_model(table, out_of_plane: bool = False) -> dict:
     plane formed by the wind vector and the car longitudinal axis" (Section IV, line 1462).
     tmjax follows it by default (catalogue key ``out_of_plane``). Measured on Table 4-6
     (plank runs 1-12): in-plane only, 9 of 12 max speeds within 10 %; with the
-    out-of-plane terms (MODEL_NOTES D13 signs) 6 of 12; with their signs reversed 6 of 12.
+    out-of-plane terms (tunnel roll positive left side up) 6 of 12; with their signs
+    reversed 6 of 12 (docs/model.md §out-of-plane).
     Coefficients the table does not print are zero by symmetry.
     """
     col = lambda n: np.asarray(table.column_or_zero(n))[0]  # noqa: E731
@@ -123,8 +124,8 @@ def _corner_to_centroid(table, transform: dict) -> dict:
 
     Table 4-7 is reproduced from C-25/C-26 to <= 5e-4 by C_m = C_n + l C_N + b C_A with
     C_N = C_D sin(a) + C_S cos(a), C_A = C_D cos(a) - C_S sin(a), l = 0.5 (mid-length) and
-    an empirical b (MODEL_NOTES §2.3; data/aero/T4-7.toml), model C_L = tunnel C_S, and the
-    0/90 deg rows of C_L and C_m forced to zero. The report applied the same kind of
+    an empirical b (docs/model.md §table-4-7; data/aero/T4-7.toml), model C_L = tunnel C_S,
+    and the 0/90 deg rows of C_L and C_m forced to zero. The report applied the same kind of
     transform to the full-scale C-28 data for its CAR* runs but did not print the result;
     ``transform`` gives l and b (catalogue data).
     """
@@ -185,7 +186,14 @@ def aero_model(key: str, regime: str | None = None):
 
 
 def _base_parts(entry: dict, mass) -> list[Part]:
-    """Parts of the body without CG offset, scaled to total ``mass`` [kg] (traceable)."""
+    """Parts of the body without CG offset, scaled to total ``mass`` [kg] (traceable).
+
+    The report's program computes cylinder inertia from the dimensions (RDINRT) without
+    printing the formula: tmjax uses a uniform tube (pipes, schedule-40 walls) or a solid
+    bar (pole, rod), I_xx = m (r_o^2 + r_i^2)/2, I_yy = I_zz = m [3 (r_o^2 + r_i^2) + L^2]/12;
+    the plank is a uniform box; the car is its Table 4-8 parts with their CGs from the
+    centroid of volume (eq. II-11; docs/model.md §mass-properties).
+    """
     dims = _dimensions(entry)
     shape = entry["shape"]
     if shape == "cylinder":

@@ -12,12 +12,13 @@ Conventions (declared once, used everywhere):
   T = R_z(-psi) R_y(-theta) R_x(phi). Positive yaw psi turns the nose toward -y
   ("nose right" seen from above), positive pitch theta raises the nose, positive roll
   phi raises the left side. B-2's printed factors have the X/Z labels swapped and the
-  roll matrix transposed; they are not used (MODEL_NOTES §1.5).
+  roll matrix transposed; they are not used (docs/model.md §kinematics).
 
 Appendix B corrections applied: B-6 element T13 = 2(q2 q4 + q1 q3) (printed minus); T12's
 "q2 w3" is q2 q3; the special case yaw = 180 deg, roll = 0 is q = (0, sin(theta/2), 0,
 +cos(theta/2)) (printed -cos); B-5 as printed is the kinematic equation of the
-*transposed* convention, so the consistent q_dot = 1/2 q (x) (0, omega_body) is used.
+*transposed* convention, so the consistent q_dot = 1/2 q (x) (0, omega_body) is used
+(each verified numerically: docs/model.md §kinematics).
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ def build_mass_properties(parts) -> MassProperties:
     I_zz = sum [I_zz,i + m_i (r_x^2 + r_y^2)] (the printed diagonal terms are garbled),
     I_jk = sum [I_jk,i - m_i r_j r_k] with I_jk,i = -P_jk,i (tensor convention; Table 4-9's
     negative I_xz with sum m x z > 0 confirms the sign). The r_i are measured from the
-    body-coordinate origin (MODEL_NOTES §1.4).
+    body-coordinate origin (docs/model.md §mass-properties).
     """
     parts = list(parts)
     if not 1 <= len(parts) <= 10:
@@ -281,7 +282,8 @@ def quaternion_derivative(q, omega_body):
 def euler_rigid_body(angular_momentum, omega, moment):
     """Euler's equations in body axes, dL/dt = M + L x omega (eq. II-17, dimensional form).
 
-    (II-17 is printed as L_bar_dot = C_T (M_bar + L_bar x omega_bar); dimensional analysis and
-    the code line DL = TAUA + RCGU*CTAU + VCPROD put C_T on the moment only — MODEL_NOTES §1.6.)
+    (II-17 is printed as L_bar_dot = C_T (M_bar + L_bar x omega_bar); dimensional analysis
+    and the code line DL = TAUA + RCGU*CTAU + VCPROD put C_T on the moment only:
+    docs/model.md §formulations.)
     """
     return moment + jnp.cross(angular_momentum, omega)

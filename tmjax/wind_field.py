@@ -9,20 +9,22 @@ References
 Everything here is dimensional SI (lengths in m, speeds in m/s); the report's
 dimensionless forms (x/r1, v/V_max, gamma_bar = gamma*r1) are algebraically identical.
 
-OCR corrections applied (each verified against the report text and MODEL_NOTES.md §1.2):
+OCR corrections applied (each verified against the report text; the evidence is in
+docs/model.md §wind-field):
 
 * gamma_bar = gamma * r1 (the code line ``GAMMAB = R1FT*SQRT(5*COMEGA/(3*NU))``); the
-  text's "gamma_bar = gamma / r1" (line 512) is dimensionally wrong.
+  text's "gamma_bar = gamma / r1" (line 512) is dimensionally wrong (§gamma-bar).
 * w is taken from eq. II-3 with the garbled "=" read as "-" in both places
   (w_hat(p) = [u_hat(p) - 1/2 asin(exp(-gamma p) - v_hat(p))]/gamma, and the upper branch
   w(z) = w_hat(p_H(z)) - w_hat(p_H(alpha)) + w(alpha)); I-2's alpha/beta prefactor and its
-  sign typo are not used.
+  sign typo are not used (§vertical-velocity).
 * w is multiplied by the radial factor (1/r)dPsi/dr (2 in the core, -2/(r0^2-1) outside;
-  the code's PSIROR), which II-1 omits but I-1 and the code contain.
+  the code's PSIROR), which II-1 omits but I-1 and the code contain (§vertical-velocity).
 * Outside the core the circulation is Psi = (r0^2 - r^2)/(r0^2 - 1), without the square
-  root printed in II-1 (the code's PSIOR; PSIROR is its derivative). Selectable.
+  root printed in II-1 (the code's PSIOR; PSIROR is its derivative). Selectable with
+  ``Tornado(sqrt_psi=True)`` (§psi-outer).
 * The translation factor is 1 - exp(-beta gamma z / alpha) (the code comment); the
-  printed exp(+...) (line 525) is a sign typo.
+  printed exp(+...) (line 525) is a sign typo (§translation-factor).
 """
 
 from __future__ import annotations
@@ -75,7 +77,7 @@ class Tornado(eqx.Module):
         point of the trajectory cases). [m]
     latitude : float
         Latitude phi, giving the local vorticity Omega = Omega_e sin(phi). The report never
-        states it; the default 35 deg is discussed in :mod:`tmjax.constants`. [deg]
+        states it; the default 35 deg: docs/model.md §latitude. [deg]
     nu0 : float
         Eddy viscosity aloft nu_0 (the report's NUF2PS). [m^2/s]
     alpha, beta : float
@@ -194,12 +196,15 @@ def vertical_profile(z, tornado: Tornado):
     The full vertical velocity is w = V_max (1/r_bar) dPsi/dr_bar w_tilde(z) (see
     :func:`radial_structure`). With k_L = gamma beta / alpha and G of :func:`_g_function`:
 
-    * z <= alpha:  w_tilde = alpha/(beta gamma r1) [pi/4 - G(exp(-k_L z))]     (II-3 lower; = I-1 / 2)
-    * z >  alpha:  w_tilde = w_tilde(alpha) + [G(exp(-gamma(alpha+beta))) - G(exp(-gamma(z+beta)))]/(gamma r1)
+    * z <= alpha:  w_tilde = alpha/(beta gamma r1) [pi/4 - G(exp(-k_L z))]
+      (II-3 lower branch; twice this is I-1)
+    * z >  alpha:  w_tilde = w_tilde(alpha)
+      + [G(exp(-gamma(alpha+beta))) - G(exp(-gamma(z+beta)))]/(gamma r1)
 
     The low- and high-level approximations p_L = beta z/alpha and p_H = z + beta are
     used *only* here (as in the report); u and v use the exact p(z). w is therefore only
-    approximately consistent with continuity (tests/test_wind_field.py documents by how much).
+    approximately consistent with continuity (docs/model.md §vertical-velocity;
+    tests/test_wind_field.py documents by how much).
     """
     z = jnp.maximum(jnp.asarray(z), 0.0)
     g = gamma(tornado)
@@ -279,7 +284,10 @@ def stationary_wind(dx, dy, z, tornado: Tornado):
 
 
 def storm_centre(t, tornado: Tornado):
-    """Storm-centre position (x_tc, y_tc) at time t [s]: uniform translation (not ground-factored)."""
+    """Storm-centre position (x_tc, y_tc) at time t [s]: uniform translation.
+
+    (Not multiplied by the ground factor of the wind's translation term.)
+    """
     return tornado.xtc0 + tornado.utc * t, tornado.ytc0 + tornado.vtc * t
 
 
@@ -287,7 +295,8 @@ def wind_velocity(position, t, tornado: Tornado):
     """Inertial-frame wind vector of the moving storm at ``position`` [m] and time t [s].
 
     v_w = v_s(stationary, about the moving centre) + (1 - exp(-beta gamma z/alpha)) v_tc
-    (Section II-B-1, the equations called II-4 in the issue). ``position`` has shape
+    (Section II-B-1, the unnumbered equations after II-3; docs/model.md §storm-frame,
+    §translation-factor). ``position`` has shape
     [..., 3] (x east, y north, z up); the result has the same shape. [m/s]
     Below ground (z < 0) the wind is that at z = 0 (i.e. zero).
     """
