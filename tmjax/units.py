@@ -49,11 +49,10 @@ RPM = 2.0 * np.pi / 60.0  # [rad/s]
 @lru_cache(maxsize=1)
 def registry() -> pint.UnitRegistry:
     """The shared pint registry (``lb`` is the pound *mass*, as in the report's ``lbm``;
-    ``rev`` and ``rps`` are added as one revolution and revolutions per second)."""
+    ``rev`` is added as one revolution; pint has ``rpm`` and ``rps``)."""
     ureg = pint.UnitRegistry()
     ureg.define("lbm = pound")
     ureg.define("rev = revolution")
-    ureg.define("rps = revolution / second")
     return ureg
 
 
