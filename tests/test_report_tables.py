@@ -3,8 +3,9 @@
 Every included row of the report case files is run with the report's formulation
 (``jpl1978``) and the primary reading, and compared with the printed values. The
 per-row tolerances in ``validation/tolerances.csv`` are the agreement reached by tmjax
-0.1.0 (``validation/report_comparison.csv``) rounded up plus one percentage point, so
-any regression of more than 1 point on any row fails. Class targets (the car 3-DOF rows,
+0.1.0 (``validation/report_comparison.csv``) rounded up plus one percentage point
+(tolerance_pct = ceil(|diff_pct|) + 1 per table, run and quantity of the primary ``jpl1978``
+rows), so any regression of more than 1 point on any row fails. Class targets (the car 3-DOF rows,
 docs/model.md §latitude; Table 4-3) are asserted separately.
 """
 

@@ -14,10 +14,11 @@ Readings of ambiguous inputs (stated per row in the ``reading`` column):
 * ``alternative``: the row's ``alternative_inputs`` (storm-centre placement), given for
   every row with Simiu & Cordes initial conditions. For all of them the *primary* reading
   is the convention the car table (4-11) prints explicitly for its S&C rows: the missile
-  just inside r1 due east of the centre, "directly in the path of the storm" (line 1626):
-  x_tc0 = -r1, y_tc0 = 0 (docs/model.md §storm-placement). The cylinder and plank tables print
-  +0.0284 mi (regional) and (0.0999, 0) or (0, 0) (JPL tornado) for the same initial
-  conditions; both readings are in the comparison table. One rule for all S&C rows.
+  due east of the centre at (or 0.5 ft inside) r1, "directly in the path of the storm"
+  (line 1626): x_tc0 = -r1, y_tc0 = 0 (docs/model.md §storm-placement). The cylinder and
+  plank tables print +0.0284 mi (regional) and (0.0999, 0) or (0, 0) (JPL tornado) for the
+  same initial conditions; both readings are in the comparison table. One rule for all S&C
+  rows.
 
 Formulations: every row is run with ``jpl1978`` (the report's equations); rows whose CG is
 offset from the reference point (CG-offset rows and every car row) are also run with
