@@ -22,7 +22,10 @@ from .cases import GROUP_FIELDS, NUMERIC_FIELDS, normalise_cases
 from .dynamics import Environment, PointMassState, SixDof, ThreeDof
 from .missiles import make_body
 from .rigid_body import euler_from_quaternion, quaternion_from_euler
-from .solve import STATUS_NAMES, SolverSettings, Status, integrate
+from .solver.ensemble import block_map, serve_width, solve_queue
+from .solver.integrate import integrate
+from .solver.settings import STATUS_NAMES, SolverSettings, Status
+from .solver.stepper import Stepper
 from .wind_field import Tornado, wind_velocity
 
 __all__ = ["simulate", "trajectory", "OUTPUT_COLUMNS", "build_model"]
@@ -112,26 +115,30 @@ def _monitors(model):
     return monitors, companions, height
 
 
-def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=None):
+def _stepper(params: dict, group: dict, settings: SolverSettings, save_ts=None):
+    """(model, Stepper, y0) of one case: what :mod:`tmjax.solver` integrates."""
     model, y0 = build_model(params, group)
     monitors, companions, height = _monitors(model)
+    stepper = Stepper(
+        vector_field=model.vector_field, height=height, monitors=monitors, companions=companions,
+        settings=settings, kinks=model.kinks, jumps=model.discontinuities,
+        save_ts=None if save_ts is None else jnp.asarray(save_ts),
+    )
+    return model, stepper, y0
+
+
+def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=None):
+    model, stepper, y0 = _stepper(params, group, settings, save_ts)
     sol = integrate(
-        model.vector_field,
-        y0,
-        t_max=params["t_max"],
-        settings=settings,
-        height=height,
-        monitors=monitors,
-        companions=companions,
-        save_ts=save_ts,
-        kinks=model.kinks if settings.kink_steps else None,
-        jumps=model.discontinuities if settings.kink_steps else None,
+        model.vector_field, y0, t_max=params["t_max"], settings=settings, height=stepper.height,
+        monitors=stepper.monitors, companions=stepper.companions, save_ts=save_ts,
+        kinks=stepper.kinks if settings.kink_steps else None, jumps=stepper.jumps,
     )
     return model, sol
 
 
-def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
-    model, sol = _solve_case(params, group, settings)
+def _outputs(model, sol) -> dict:
+    """The :data:`OUTPUT_COLUMNS` of one solved trajectory."""
     ref = model.reference_point(sol.y_final)
     v, x = ref.velocity, ref.position
     out = {name: sol.maxima[i] for i, name in enumerate(_MONITORS)}
@@ -149,11 +156,34 @@ def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
     return out
 
 
+def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
+    """Outputs of one case through :func:`tmjax.solver.integrate.integrate` (traceable:
+    ``jax.grad`` through it differentiates the discrete solver)."""
+    model, sol = _solve_case(params, group, settings)
+    return _outputs(model, sol)
+
+
 @lru_cache(maxsize=64)
-def _compiled(group_items: tuple, settings: SolverSettings):
+def _compiled_queue(group_items: tuple, settings: SolverSettings, queue: int):
+    """The compiled queue program of one group: (params (queue,), n_valid) -> outputs."""
     group = dict(group_items)
-    fn = lambda p: _case_outputs(p, group, settings)  # noqa: E731
-    return jax.jit(jax.vmap(fn))
+
+    def init(p):
+        _, stepper, y0 = _stepper(p, group, settings)
+        return stepper.init(y0, p["t_max"])
+
+    def step(p, state):
+        return _stepper(p, group, settings)[1].step(state)
+
+    def finish(p, state):
+        model, stepper, _ = _stepper(p, group, settings)
+        return _outputs(model, stepper.finish(state))
+
+    def run(params, n_valid):
+        records = solve_queue(init, step, params, n_valid, width=settings.vector_width)
+        return block_map(lambda a: finish(*a), (params, records), serve_width(settings.vector_width))
+
+    return jax.jit(run)
 
 
 def _group_key(row) -> tuple:
@@ -220,14 +250,13 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
     frame = normalise_cases(cases)
     results = {name: np.full(len(frame), np.nan) for name in OUTPUT_COLUMNS if name != "status"}
     status = np.full(len(frame), Status.INVALID, dtype=int)
-    width = settings.vector_width
-    for group, target, batch, n in padded_batches(frame, chunk_size, width=width):
-        fn = _compiled(tuple(sorted(group.items())), settings)
-        size = len(next(iter(batch.values())))
-        parts = [jax.device_get(fn({k: v[s : s + width] for k, v in batch.items()})) for s in range(0, size, width)]
+    queue = -(-chunk_size // serve_width(settings.vector_width)) * serve_width(settings.vector_width)
+    for group, target, batch, n in padded_batches(frame, chunk_size, width=queue):
+        fn = _compiled_queue(tuple(sorted(group.items())), settings, queue)
+        out = jax.device_get(fn(batch, n))
         for name in results:
-            results[name][target] = np.concatenate([np.asarray(p[name]) for p in parts])[:n]
-        status[target] = np.concatenate([np.asarray(p["status"]) for p in parts])[:n]
+            results[name][target] = np.asarray(out[name])[:n]
+        status[target] = np.asarray(out["status"])[:n]
         if progress is not None:
             progress(n)
     df = frame.copy()

@@ -1,0 +1,117 @@
+"""Continuous batching: a queue of trajectories on a fixed number of vectorised lanes.
+
+A vmapped while loop runs until the slowest case of its batch ends: measured, half the
+lanes idle (lane efficiency 0.43-0.53 on random 12-in pipes). :func:`solve_queue` instead
+keeps ``width`` lanes busy: it steps every lane (one ``vmap`` of the loop body), and when
+lanes end (impact, failure, flight-time limit) it writes their final loop states to their
+cases' slots and loads the next queued cases into those lanes, inside the same compiled
+loop. Only the tail of the queue, the last trajectories in flight, leaves lanes idle.
+
+Reproducibility: a case's arithmetic never depends on which lane, when, or beside which
+other cases it runs. Every per-case computation runs at a fixed width: the loop body at
+``width`` lanes, initial states and refills ``serve_width`` at a time, the finishing
+``serve_width`` at a time (:func:`block_map`); so results are bit-identical whatever the
+queue order, its length or the chunking (tested), for one ``width``. A lane's NaN never
+touches another lane: lanes interact only through the case indices.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .status import RUNNING
+
+__all__ = ["serve_width", "solve_queue", "block_map"]
+
+
+def serve_width(width: int) -> int:
+    """Lanes refilled per refill (and cases per finishing block) for ``width`` lanes: at
+    least 8, or width / 32, enough for trajectories as short as ~32 steps on average."""
+    return min(width, max(8, width // 32))
+
+
+def _take(tree, idx):
+    return jax.tree.map(lambda x: x[idx], tree)
+
+
+def _put(tree, idx, values):
+    return jax.tree.map(lambda x, v: x.at[idx].set(v, mode="drop"), tree, values)
+
+
+def _select(pred, a, b):
+    """Per-lane select: ``pred`` has the leading (lane) axis of every leaf."""
+    return jax.tree.map(lambda x, y: jnp.where(pred.reshape(pred.shape + (1,) * (x.ndim - 1)), x, y), a, b)
+
+
+def solve_queue(init, step, params, n_valid, *, width: int):
+    """Run every queued case to its end on ``width`` lanes; return their final loop states.
+
+    init : (case params) -> loop state (with an integer ``status``, RUNNING while it runs)
+    step : (case params, loop state) -> loop state (one attempted step)
+    params : pytree of (Q, ...) arrays, one row per queued case
+    n_valid : number of real cases (rows past it are padding and never run)
+    Returns the loop states stacked (Q, ...) in case order (rows past n_valid: zeros).
+    """
+    queue = jax.tree.leaves(params)[0].shape[0]
+    serve = serve_width(width)
+    one = _take(params, 0)
+    proto = jax.eval_shape(init, one)
+    records = jax.tree.map(lambda sd: jnp.zeros((queue,) + sd.shape, sd.dtype), proto)
+    # placeholder lanes: a real case's state, marked empty (case index = queue) and frozen
+    blank = init(one)
+    lanes = jax.tree.map(lambda x: jnp.broadcast_to(x, (width,) + jnp.shape(x)), blank)
+    lanes = _set_status(lanes, jnp.zeros(width, dtype=jnp.result_type(blank.status)))
+    lane_params = jax.tree.map(lambda x: jnp.broadcast_to(x, (width,) + jnp.shape(x)), one)
+    lane_case = jnp.full(width, queue)
+    n_valid = jnp.asarray(n_valid)
+
+    def needs_service(lanes, lane_case, next_case):
+        ended = (lanes.status != RUNNING) & (lane_case < queue)
+        return ended | ((lane_case == queue) & (next_case < n_valid))
+
+    def refill(carry):
+        lanes, lane_params, lane_case, next_case, records = carry
+        slots = jnp.nonzero(needs_service(lanes, lane_case, next_case), size=serve, fill_value=width)[0]
+        used = slots < width
+        served = _take(lanes, jnp.minimum(slots, width - 1))
+        case = jnp.where(used, lane_case[jnp.minimum(slots, width - 1)], queue)
+        records = _put(records, case, served)  # empty lanes carry case = queue: dropped
+        new_case = next_case + jnp.cumsum(used) - 1
+        load = used & (new_case < n_valid)
+        new_params = _take(params, jnp.clip(new_case, 0, queue - 1))
+        fresh = jax.vmap(init)(new_params)
+        lanes = _put(lanes, slots, _select(load, fresh, _set_status(served, jnp.where(used, served.status, 0))))
+        lane_params = _put(lane_params, slots, _select(load, new_params, _take(lane_params, jnp.minimum(slots, width - 1))))
+        lane_case = lane_case.at[slots].set(jnp.where(load, new_case, queue), mode="drop")
+        return lanes, lane_params, lane_case, next_case + jnp.sum(load), records
+
+    def body(carry):
+        lanes, lane_params, lane_case, next_case, records = carry
+        stepped = jax.vmap(step)(lane_params, lanes)
+        lanes = _select(lanes.status == RUNNING, stepped, lanes)
+        carry = (lanes, lane_params, lane_case, next_case, records)
+        return jax.lax.cond(jnp.any(needs_service(lanes, lane_case, next_case)), refill, lambda c: c, carry)
+
+    def busy(carry):
+        return jnp.any(carry[2] < queue) | (carry[3] < n_valid)
+
+    carry = (lanes, lane_params, lane_case, jnp.asarray(0), records)
+    carry = jax.lax.fori_loop(0, -(-width // serve), lambda _, c: refill(c), carry)
+    return jax.lax.while_loop(busy, body, carry)[4]
+
+
+def _set_status(states, status):
+    return eqx.tree_at(lambda s: s.status, states, status)
+
+
+def block_map(fn, tree, block: int):
+    """``vmap(fn)`` over the leading axis, ``block`` rows at a time (a fixed width, so the
+    arithmetic does not depend on the number of rows); the row count must divide by it."""
+    rows = jax.tree.leaves(tree)[0].shape[0]
+    if rows % block:
+        raise ValueError(f"block_map: {rows} rows are not a multiple of the block {block}")
+    blocks = jax.tree.map(lambda x: x.reshape((rows // block, block) + x.shape[1:]), tree)
+    out = jax.lax.map(jax.vmap(fn), blocks)
+    return jax.tree.map(lambda x: x.reshape((rows,) + x.shape[2:]), out)
