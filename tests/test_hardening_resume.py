@@ -389,3 +389,35 @@ def test_lhs_strata_and_counter_based_samples(tmp_path):
     uniform = plan_spec({"random": {"n": 5000, "seed": 1, "yaw": {"low": 0, "high": 1},
                                     "q0": {"mean": 0, "std": 1}}}).frame(0, 5000)
     assert 0.45 < uniform["yaw"].mean() < 0.55 and 0.9 < uniform["q0"].std() < 1.1
+
+
+def test_foreign_csv_beside_our_sidecar_is_not_overwritten(tmp_path, calls, capsys):
+    spec = _write(tmp_path / "spec.toml", SPEC)
+    out = tmp_path / "r.csv"
+    assert _sweep(spec, out, "--csv") == 0
+    assert _sweep(spec, out, "--csv") == 0  # its own result: replaced
+    out.write_text("someone else's table\n")
+    assert _sweep(spec, out, "--csv") == 2
+    assert out.read_text() == "someone else's table\n"
+    assert "--overwrite" in capsys.readouterr().err
+
+
+def test_sensitivity_output_checked_before_compute(tmp_path, capsys):
+    spec = _write(tmp_path / "spec.toml", '[base]\nmissile = "pipe12"\n')
+    (tmp_path / "d").mkdir()
+    foreign = tmp_path / "f.parquet"
+    foreign.write_text("precious")
+    for o in (tmp_path / "d", foreign):
+        t = time.perf_counter()
+        assert main(["sensitivity", str(spec), "-o", str(o)]) == 2
+        assert time.perf_counter() - t < 5
+    assert foreign.read_text() == "precious"
+
+
+def test_fifo_spec_is_refused_not_read(tmp_path):
+    from tmjax.sweep import SpecError, load_spec
+
+    fifo = tmp_path / "spec.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(SpecError, match="not a regular file"):
+        load_spec(fifo)

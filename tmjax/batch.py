@@ -144,9 +144,15 @@ def _tmjax_meta(path: Path, fmt: str) -> dict | None:
         return None
 
 
-def _same_result(meta: dict | None, identity: dict) -> bool:
+def _same_result(meta: dict | None, identity: dict, path: Path | None = None) -> bool:
     if not meta:
         return False
+    if path is not None and meta.get("csv_sha256"):  # the CSV beside the sidecar is ours
+        try:
+            if hashlib.sha256(path.read_bytes()).hexdigest() != meta["csv_sha256"]:
+                return False
+        except OSError:
+            return False
     if identity.get("spec_sha256"):
         full = meta.get("spec_sha256")
         return full == identity["spec_sha256"] if full else \
@@ -167,7 +173,8 @@ def check_output_file(path: Path, *, identity: dict, overwrite: bool, fmt: str =
     sidecars = [path.with_name(path.name + ".meta.json")] if fmt == "csv" else []
     for p in (path, *sidecars):
         if os.path.lexists(p) and not overwrite and not (
-                not p.is_symlink() and _same_result(_tmjax_meta(path, fmt), identity)):
+                not p.is_symlink()
+                and _same_result(_tmjax_meta(path, fmt), identity, path if fmt == "csv" else None)):
             raise SweepError(f"{what} {p} exists and is not a tmjax result of this spec; not "
                              "replaced (use --overwrite to replace it, or another -o)")
 
@@ -222,7 +229,7 @@ def _read_manifest(parts_dir: Path) -> dict | None:
         manifest = json.loads(path.read_text())
         if not isinstance(manifest, dict):
             raise ValueError("not a JSON object")
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
+    except (OSError, ValueError, RecursionError) as exc:
         raise SweepError(f"{path}: unreadable manifest ({exc}); run without --resume to start "
                          "over") from None
     return manifest
@@ -288,7 +295,7 @@ def _verified_parts(parts_dir: Path, header: dict, chunks: dict) -> dict:
             ok = (isinstance(rec, dict) and chunks.get(start) == stop
                   and rec.get("file") == _part_name(start, stop)
                   and isinstance(rec.get("sha256"), str) and isinstance(rec.get("rows"), int))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, RecursionError):
             ok = False
         if not ok:
             _say(f"{journal.name} line {lineno}: not a valid part record (ignored)")
@@ -375,6 +382,8 @@ def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=64, workers=
               "cases_sha256": cases_sha256, "n_cases": n, "chunk_size": chunk_size,
               "solver_settings": solver_settings}
     out.parent.mkdir(parents=True, exist_ok=True)
+    for stale in out.parent.glob(f".{out.name}.*.tmp"):  # left by a kill while assembling
+        stale.unlink()
     parts_dir.mkdir(exist_ok=True)
     found = _read_manifest(parts_dir) if resume else None
     if found is not None:
@@ -542,6 +551,7 @@ def _assemble(out: Path, parts_dir: Path, parts: dict, n: int, meta: dict, fmt: 
         if fmt != "csv":
             writer.close()
         if fmt == "csv":
+            meta = {**meta, "csv_sha256": hashlib.sha256(tmp.read_bytes()).hexdigest()}
             _write_text_atomic(out.with_name(out.name + ".meta.json"), json.dumps(meta, indent=2))
         _fsync_replace(tmp, out)
     finally:

@@ -119,8 +119,12 @@ def _show_result(out: Path, fmt: str, n: int, limit: int = 200) -> None:
 
 
 def _cmd_sensitivity(args) -> int:
+    import hashlib
+    import json
+
+    from .batch import _write_atomic, check_output_file
     from .sensitivity import sensitivity
-    from .sweep import expand_spec, load_spec
+    from .sweep import expand_spec, load_spec, spec_sha256
 
     out = Path(args.output)
     if out.is_dir() or args.output.endswith(("/", os.sep)):
@@ -128,10 +132,21 @@ def _cmd_sensitivity(args) -> int:
     outputs, wrt = tuple(args.outputs.split(",")), tuple(args.wrt.split(","))
     if not all(outputs) or not all(wrt):
         raise ValueError("--outputs/--wrt: expected comma-separated names, e.g. max_speed,range")
-    cases = expand_spec(load_spec(args.spec))
+    spec = load_spec(args.spec)
+    sha = spec_sha256(args.spec)
+    fmt = "csv" if out.suffix == ".csv" else "parquet"
+    identity = {"spec_sha256": sha}
+    check_output_file(out, identity=identity, overwrite=args.overwrite, fmt=fmt)
+    cases = expand_spec(spec)
     df = sensitivity(cases, outputs=outputs, wrt=wrt)
     out.parent.mkdir(parents=True, exist_ok=True)
-    (df.to_csv(out, index=False) if out.suffix == ".csv" else df.to_parquet(out, index=False))
+    meta = {"spec": str(args.spec), "spec_sha256": sha, "outputs": list(outputs), "wrt": list(wrt)}
+    if fmt == "csv":
+        df.to_csv(out, index=False)
+        meta["csv_sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
+        out.with_name(out.name + ".meta.json").write_text(json.dumps(meta, indent=2))
+    else:
+        _write_atomic(df, out, meta)
     print(f"{len(df)} cases -> {out}")
     return 0
 
@@ -233,6 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="out/sensitivity.parquet", help="output .parquet or .csv")
     p.add_argument("--outputs", default="max_speed,range", help="comma-separated outputs")
     p.add_argument("--wrt", default="vmax,utc,r1", help="comma-separated parameters (case fields, azimuth)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing OUT that is not a tmjax result of this spec")
     p.set_defaults(func=_cmd_sensitivity)
 
     p = sub.add_parser("worst-case", help="maximise an output over bounded variables (multi-start BFGS)")

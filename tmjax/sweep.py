@@ -141,6 +141,8 @@ class Limits:
 def read_toml(path) -> dict:
     """Parse a TOML spec file; SpecError if it is missing, too large or not valid TOML."""
     p = Path(path)
+    if p.exists() and not p.is_dir() and not p.is_file():  # a FIFO or device would block
+        raise SpecError(f"{path}: not a regular file")
     try:
         with open(p, "rb") as fh:
             data = fh.read(MAX_SPEC_BYTES + 1)
