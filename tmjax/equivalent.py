@@ -22,6 +22,7 @@ run 2 this way. The decision is documented in docs/model.md §three-dof.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from .api import simulate, trajectory
 from .cases import normalise_cases
@@ -90,7 +91,7 @@ def three_dof_rerun(case, n: int = 2001, settings=None):
     attitude, rate and body fields are ignored by the 3-DOF model).
     """
     eq = equivalent_flight_parameter(case, n=n, settings=settings)
-    six = dict(normalise_cases(case).iloc[0].to_dict())
+    six = case.iloc[0].to_dict() if isinstance(case, pd.DataFrame) else dict(case)
     three = {**six, "dof": 3, "flight_parameter": eq["flight_parameter"]}
     df = simulate([six, three], settings=settings)
     df["average_cd"] = [eq["average_cd"], np.nan]
