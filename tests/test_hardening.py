@@ -349,3 +349,17 @@ def test_extreme_valid_cases_end_with_a_status():
     ok = df["status"] == "ok"
     assert np.isfinite(df.loc[ok, ["max_speed", "range", "impact_speed"]].to_numpy()).all()
     assert df.loc[~ok, "max_speed"].isna().all()
+
+
+def test_output_folders_of_other_commands_checked_first(tmp_path, capsys):
+    """worst-case / validate write into a folder: a file there is an error before compute."""
+    afile = tmp_path / "f"
+    afile.write_text("x")
+    spec = tmp_path / "w.toml"
+    spec.write_text('objective = "impact_speed"\n[bounds]\nz0 = ["10 ft", "20 ft"]\n')
+    for argv in (["worst-case", str(spec), "-o", str(afile)],
+                 ["validate", "-o", str(afile / "sub")], ["validate", "--tables", "4-99"]):
+        t = time.perf_counter()
+        assert main(argv) == 2
+        assert time.perf_counter() - t < 5
+    assert afile.read_text() == "x"

@@ -154,9 +154,10 @@ def _cmd_sensitivity(args) -> int:
 def _cmd_worst_case(args) -> int:
     from .worst_case import grid_search, load_worst_case_spec, worst_case
 
+    out = Path(args.output or f"out/{Path(args.spec).stem}")
+    _check_output_dir(out)
     spec = load_worst_case_spec(args.spec)  # validated before any compute
     result = worst_case(spec, progress=not args.quiet)
-    out = Path(args.output or f"out/{Path(args.spec).stem}")
     out.mkdir(parents=True, exist_ok=True)
     result.history.to_csv(out / "history.csv", index=False)
     result.starts.to_csv(out / "starts.csv", index=False)
@@ -174,10 +175,23 @@ def _cmd_worst_case(args) -> int:
     return 0
 
 
+def _check_output_dir(out: Path) -> None:
+    """An output *folder* (worst-case, validate): an existing non-folder is an error, at once."""
+    for p in (out, *out.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise ValueError(f"-o {out}: {p} exists and is not a directory")
+            break
+
+
 def _cmd_validate(args) -> int:
     from .validate import TABLES, run_validation, summarise, write_validation
 
     tables = args.tables.split(",") if args.tables else TABLES
+    unknown = [t for t in tables if t not in TABLES]
+    if unknown:
+        raise ValueError(f"--tables: unknown table(s) {unknown}; valid: {list(TABLES)}")
+    _check_output_dir(Path(args.output))
     comparison = run_validation(tables)
     write_validation(Path(args.output), comparison)
     print(summarise(comparison).to_string(index=False))
