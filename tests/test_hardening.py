@@ -100,7 +100,8 @@ def test_same_values_as_pint_for_the_package_strings():
     root = Path(__file__).resolve().parent.parent
     texts = set()
     for f in [*root.glob("sweeps/**/*.toml"), *root.glob("tmjax/data/**/*.toml")]:
-        texts |= set(re.findall(r'"(-?[0-9.]+(?:e-?[0-9]+)? [A-Za-z][A-Za-z*/^0-9 ]*)"', f.read_text()))
+        pattern = r'"(-?[0-9.]+(?:e-?[0-9]+)? [A-Za-z][A-Za-z*/^0-9 ]*)"'
+        texts |= set(re.findall(pattern, f.read_text()))
     checked = 0
     for text in sorted(texts):
         for kind, si in tmjax.units.SI_UNITS.items():
@@ -138,7 +139,8 @@ def test_same_values_as_pint_for_the_package_strings():
     ({"vmax": 10**400}, "column 'vmax', row 0: .* too large"),
     ({"vmax": "9**9**9 mph"}, "column 'vmax', row 0: cannot parse"),
     ({"vmax": "1" + "0" * 400 + " mph"}, "column 'vmax', row 0"),
-    ({"missile": "plank", "regime": "garbage"}, "column 'regime', row 0: 'garbage' not available for plank"),
+    ({"missile": "plank", "regime": "garbage"},
+     "column 'regime', row 0: 'garbage' not available for plank"),
     ({"missile": "car", "regime": "subcritical"}, "column 'regime'.*car"),
     ({"missile": "pipe12", "regime": "garbage"}, "column 'regime'"),
     ({"p0": "1 s^-1"}, "column 'p0'.*angle"),
@@ -187,7 +189,8 @@ def test_rows_with_different_keys_keep_their_defaults():
 def test_rate_strings_count_rotations():
     df = normalise_cases([{"p0": "1 Hz", "q0": "60 rpm", "r0": "1 rev/s"}, {"p0": 2.0}])
     assert df["p0"].iloc[0] == pytest.approx(2 * math.pi)
-    assert df["q0"].iloc[0] == pytest.approx(2 * math.pi) and df["r0"].iloc[0] == pytest.approx(2 * math.pi)
+    assert df["q0"].iloc[0] == pytest.approx(2 * math.pi)
+    assert df["r0"].iloc[0] == pytest.approx(2 * math.pi)
     assert df["p0"].iloc[1] == 2.0  # bare numbers are rad/s
 
 
@@ -271,7 +274,8 @@ def test_solver_settings_ranges(kw, match):
     ('[limits]\nmax_cases = "lots"', r"\[limits\] max_cases"),
     ('[limits]\nmax_memory = 3', r"\[limits\] 'max_memory'"),
     ('[base]\nmissile = "plank"\nregime = "garbage"', "column 'regime', case 0"),
-    ('[random]\nn = 50\nseed = 1\nyaw = { mean = "0 deg", std = "1000 deg" }', "column 'yaw', case"),
+    ('[random]\nn = 50\nseed = 1\nyaw = { mean = "0 deg", std = "1000 deg" }',
+     "column 'yaw', case"),
 ])
 def test_spec_errors(tmp_path, body, match):
     spec = tmp_path / "s.toml"
@@ -345,7 +349,8 @@ def test_extreme_valid_cases_end_with_a_status():
     rows.append({"r1": 10.0, "nu0": 1e-3, "alpha": 0.01, "beta": 1.0, "xtc0": 1e5,
                  "ytc0": -1e5, "t_max": 5.0})
     df = tmjax.simulate(rows)  # the default program (compiled and cached by other tests too)
-    assert set(df["status"]) <= {"ok", "t_max", "max_steps", "nonfinite", "step_size", "solver_error"}
+    statuses = {"ok", "t_max", "max_steps", "nonfinite", "step_size", "solver_error"}
+    assert set(df["status"]) <= statuses
     ok = df["status"] == "ok"
     assert np.isfinite(df.loc[ok, ["max_speed", "range", "impact_speed"]].to_numpy()).all()
     assert df.loc[~ok, "max_speed"].isna().all()

@@ -71,7 +71,8 @@ values = st.one_of(
     st.integers(min_value=-(10**500), max_value=10**500),
     st.booleans(), st.none(), st.just(pd.NA), st.just(np.float64("nan")), st.just(np.int64(6)),
     quantity_text, quantity_text, st.text(max_size=80), st.sampled_from(STRINGS),
-    st.lists(st.floats(), max_size=3), st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+    st.lists(st.floats(), max_size=3),
+    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
 )
 
 
@@ -123,16 +124,18 @@ def _expected(field, v):
         return None
     if isinstance(v, int | float | np.integer | np.floating):
         return float(v)
-    m = re.fullmatch(r"([+-]?[0-9.eE+-]+) (mph|ft|m|deg|rad|rpm|Hz)", v) if isinstance(v, str) else None
+    if not isinstance(v, str):
+        return None
+    m = re.fullmatch(r"([+-]?[0-9.eE+-]+) (mph|ft|m|deg|rad|rpm|Hz)", v)
     if m is None:
         return None
     try:
         x = float(m[1])
     except ValueError:
         return None
+    rad = {"angle": 180 / math.pi, "rate": 1.0}.get(field.kind)
     factor = {"mph": MPH, "ft": FOOT, "m": 1.0, "deg": 1.0 if field.kind == "angle" else None,
-              "rad": 180 / math.pi if field.kind == "angle" else (1.0 if field.kind == "rate" else None),
-              "rpm": 2 * math.pi / 60, "Hz": 2 * math.pi}[m[2]]
+              "rad": rad, "rpm": 2 * math.pi / 60, "Hz": 2 * math.pi}[m[2]]
     return None if factor is None else x * factor
 
 
@@ -193,7 +196,9 @@ def _toml(v) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        if math.isnan(v):
+            return "nan"
+        return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, list):
@@ -223,7 +228,8 @@ def specs(draw):
         spec["base"] = dict(draw(st.lists(good_value, max_size=4)))
         spec["base"].update(draw(st.dictionaries(field_key, toml_value, max_size=2)))
     if draw(st.booleans()):
-        spec["grid"] = draw(st.dictionaries(field_key, st.lists(toml_scalar, max_size=4), max_size=3))
+        spec["grid"] = draw(st.dictionaries(field_key, st.lists(toml_scalar, max_size=4),
+                                            max_size=3))
     if draw(st.booleans()):
         n = draw(st.integers(1, 4))
         spec["zip"] = draw(st.dictionaries(field_key, st.lists(toml_scalar, min_size=n, max_size=n),

@@ -421,3 +421,11 @@ def test_fifo_spec_is_refused_not_read(tmp_path):
     os.mkfifo(fifo)
     with pytest.raises(SpecError, match="not a regular file"):
         load_spec(fifo)
+
+
+def test_results_get_the_usual_file_mode(finished):
+    spec, out, parts, clean = finished
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~mask
+    assert (parts / MANIFEST).stat().st_mode & 0o777 == 0o666 & ~mask

@@ -90,7 +90,14 @@ def _tmp_beside(path: Path) -> Path:
     """A new, unique temporary file next to ``path`` (never an existing file)."""
     fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    os.chmod(name, 0o666 & ~_umask())  # mkstemp makes 0600; results get the usual mode
     return Path(name)
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _fsync_replace(tmp: Path, path: Path) -> None:
@@ -157,7 +164,8 @@ def _same_result(meta: dict | None, identity: dict, path: Path | None = None) ->
         full = meta.get("spec_sha256")
         return full == identity["spec_sha256"] if full else \
             meta.get("spec_sha256_16") == identity["spec_sha256"][:16]
-    return bool(identity.get("cases_sha256")) and meta.get("cases_sha256") == identity["cases_sha256"]
+    cases = identity.get("cases_sha256")
+    return bool(cases) and meta.get("cases_sha256") == cases
 
 
 def check_output_file(path: Path, *, identity: dict, overwrite: bool, fmt: str = "parquet",
@@ -167,7 +175,8 @@ def check_output_file(path: Path, *, identity: dict, overwrite: bool, fmt: str =
     is always an error. Raises SweepError before anything is computed."""
     path = Path(path)
     if path.is_dir():
-        raise SweepError(f"{what} {path} is a directory; give a file path (e.g. {path}/result.parquet)")
+        raise SweepError(f"{what} {path} is a directory; give a file path (e.g. "
+                         f"{path}/result.parquet)")
     if path.parent.exists() and not path.parent.is_dir():
         raise SweepError(f"{what} {path}: {path.parent} is not a directory")
     sidecars = [path.with_name(path.name + ".meta.json")] if fmt == "csv" else []
@@ -347,7 +356,8 @@ def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=64, workers=
 
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) \
             or not 1 <= chunk_size <= MAX_CHUNK_SIZE:
-        raise SweepError(f"--chunk-size {chunk_size!r}: must be an integer in [1, {MAX_CHUNK_SIZE}]")
+        raise SweepError(f"--chunk-size {chunk_size!r}: must be an integer in "
+                         f"[1, {MAX_CHUNK_SIZE}]")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or not 1 <= workers <= 4096):
         raise SweepError(f"--workers {workers!r}: must be an integer in [1, 4096]")

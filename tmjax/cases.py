@@ -110,17 +110,24 @@ MAX_UPDRAFT_RATIO = 1.5
 #: high, u0 = w0 = 40 mph, yaw 90 deg, just inside r1 due south of the centre).
 FIELDS: tuple[Field, ...] = (
     Field("missile", "string", "pipe12", "", doc="catalogue key"),
-    Field("vmax", "speed", 225 * MPH, "m/s", 0.0, 150.0, True, "maximum tangential wind speed V_max"),
+    Field("vmax", "speed", 225 * MPH, "m/s", 0.0, 150.0, True,
+          "maximum tangential wind speed V_max"),
     Field("r1", "length", 0.1 * MILE, "m", 10.0, 2000.0, doc="core radius r1"),
     Field("utc", "speed", 30 * MPH, "m/s", -50.0, 50.0, doc="storm translation, east"),
     Field("vtc", "speed", 0.0, "m/s", -50.0, 50.0, doc="storm translation, north"),
-    Field("xtc0", "length", 0.0, "m", -1e5, 1e5, doc="storm centre at t=0, east of the release point"),
-    Field("ytc0", "length", 0.0999 * MILE, "m", -1e5, 1e5, doc="storm centre at t=0, north of the release point"),
-    Field("latitude", "angle", DEFAULT_LATITUDE_DEG, "deg", 10.0, 90.0, doc="latitude (Omega = Omega_e sin phi)"),
-    Field("nu0", "kinematic_viscosity", DEFAULT_NU0, "m^2/s", 1e-3, 10.0, doc="eddy viscosity aloft nu_0"),
-    Field("alpha", "length", DEFAULT_ALPHA, "m", 0.01, 30.0, doc="eddy-viscosity length alpha (< beta)"),
+    Field("xtc0", "length", 0.0, "m", -1e5, 1e5,
+          doc="storm centre at t=0, east of the release point"),
+    Field("ytc0", "length", 0.0999 * MILE, "m", -1e5, 1e5,
+          doc="storm centre at t=0, north of the release point"),
+    Field("latitude", "angle", DEFAULT_LATITUDE_DEG, "deg", 10.0, 90.0,
+          doc="latitude (Omega = Omega_e sin phi)"),
+    Field("nu0", "kinematic_viscosity", DEFAULT_NU0, "m^2/s", 1e-3, 10.0,
+          doc="eddy viscosity aloft nu_0"),
+    Field("alpha", "length", DEFAULT_ALPHA, "m", 0.01, 30.0,
+          doc="eddy-viscosity length alpha (< beta)"),
     Field("beta", "length", DEFAULT_BETA, "m", 1.0, 3000.0, doc="eddy-viscosity length beta"),
-    Field("z0", "length", 10 * FOOT, "m", 0.0, 1000.0, True, "release height of the reference point"),
+    Field("z0", "length", 10 * FOOT, "m", 0.0, 1000.0, True,
+          "release height of the reference point"),
     Field("u0", "speed", 40 * MPH, "m/s", -300.0, 300.0, doc="initial velocity, east"),
     Field("v0", "speed", 0.0, "m/s", -300.0, 300.0, doc="initial velocity, north"),
     Field("w0", "speed", 40 * MPH, "m/s", -300.0, 300.0, doc="initial velocity, up"),
@@ -130,16 +137,22 @@ FIELDS: tuple[Field, ...] = (
     Field("p0", "rate", 0.0, "rad/s", -200.0, 200.0, doc="initial body rate about x"),
     Field("q0", "rate", 0.0, "rad/s", -200.0, 200.0, doc="initial body rate about y (left)"),
     Field("r0", "rate", 0.0, "rad/s", -200.0, 200.0, doc="initial body rate about z"),
-    Field("cg_offset", "dimensionless", 0.0, "-", -0.45, 0.45, doc="CG offset, fraction of length, + toward the nose"),
+    Field("cg_offset", "dimensionless", 0.0, "-", -0.45, 0.45,
+          doc="CG offset, fraction of length, + toward the nose"),
     Field("dof", "dimensionless", 6, "-", 3, 6, doc="6 (rigid body) or 3 (point mass)"),
-    Field("flight_parameter", "flight_parameter", _NAN, "m^2/kg", 0.0, 10.0, True, "3-DOF C_D A / m",
+    Field("flight_parameter", "flight_parameter", _NAN, "m^2/kg", 0.0, 10.0, True,
+          "3-DOF C_D A / m",
           nan="none (6-DOF rows; required for dof = 3)"),
     Field("mass", "mass", _NAN, "kg", 0.0, 1e6, True, "missile mass", nan="the catalogue weight"),
-    Field("regime", "string", "", "", doc="supercritical | subcritical (cylinders; '' = missile default)"),
-    Field("formulation", "string", "newton-euler", "", doc="newton-euler | jpl1978 | jpl1978-physical"),
-    Field("cg_construction", "string", "added-mass", "", doc="added-mass | fixed-total (MODEL_NOTES D7)"),
+    Field("regime", "string", "", "",
+          doc="supercritical | subcritical (cylinders; '' = missile default)"),
+    Field("formulation", "string", "newton-euler", "",
+          doc="newton-euler | jpl1978 | jpl1978-physical"),
+    Field("cg_construction", "string", "added-mass", "",
+          doc="added-mass | fixed-total (MODEL_NOTES D7)"),
     Field("t_max", "time", 60.0, "s", 0.0, 600.0, True, "maximum flight time"),
-    Field("density", "density", RHO_AIR_REPORT, "kg/m^3", 0.3, 2.0, doc="air density (report: 0.0807223 lbm/ft^3)"),
+    Field("density", "density", RHO_AIR_REPORT, "kg/m^3", 0.3, 2.0,
+          doc="air density (report: 0.0807223 lbm/ft^3)"),
     Field("gravity", "acceleration", G0, "m/s^2", 9.7, 9.9, doc="gravitational acceleration"),
 )
 
@@ -205,8 +218,8 @@ def _convert_numeric(field: Field, values, label: str, offset: int) -> np.ndarra
     if nan.any() and not field.nan:
         i = int(np.argmax(nan))
         raise CaseError(f"column {field.name!r}, {_where(label, i + offset)}: NaN is not a value "
-                        f"(allowed: {range_text(field)}{'' if not field.nan else ' or NaN'}; leave the column "
-                        f"or key out for the default {field.default!r} {field.unit})")
+                        f"(allowed: {range_text(field)}; leave the column or key out for the "
+                        f"default {field.default!r} {field.unit})")
     return out
 
 
@@ -279,7 +292,8 @@ def normalise_cases(cases) -> pd.DataFrame:
     return normalise_columns(columns, n)
 
 
-def normalise_columns(columns: dict, n: int, *, label: str = "row", offset: int = 0) -> pd.DataFrame:
+def normalise_columns(columns: dict, n: int, *, label: str = "row",
+                      offset: int = 0) -> pd.DataFrame:
     """:func:`normalise_cases` for columns already gathered: {name: list or array of n}.
 
     ``label`` and ``offset`` name rows in errors (``"case", start`` for a chunk of a sweep:
@@ -322,7 +336,8 @@ def check_columns(cols: dict, n: int, *, label: str = "row", offset: int = 0) ->
                                 f"valid: {valid}")
     for pair in dict.fromkeys(zip(cols["missile"], cols["regime"], strict=True)):
         missile, regime = pair
-        valid = sorted(cat[missile].get("aero") or {}) if cat[missile]["shape"] == "cylinder" else []
+        cylinder = cat[missile]["shape"] == "cylinder"
+        valid = sorted(cat[missile].get("aero") or {}) if cylinder else []
         if regime and regime not in valid:
             i = next(k for k, p in enumerate(zip(cols["missile"], cols["regime"], strict=True))
                      if p == pair)
@@ -333,7 +348,8 @@ def check_columns(cols: dict, n: int, *, label: str = "row", offset: int = 0) ->
     dof = cols["dof"]
     bad = ~np.isin(dof, (3.0, 6.0))
     if bad.any():
-        raise CaseError(f"column 'dof', {where(_first(bad))}: must be 3 or 6, got {float(dof[_first(bad)]):g}")
+        i = _first(bad)
+        raise CaseError(f"column 'dof', {where(i)}: must be 3 or 6, got {float(dof[i]):g}")
     for field in FIELDS:
         if field.kind == "string" or field.name == "dof":
             continue
@@ -347,13 +363,13 @@ def check_columns(cols: dict, n: int, *, label: str = "row", offset: int = 0) ->
                             f"allowed range {range_text(field)}")
     need_fp = (dof == 3) & np.isnan(cols["flight_parameter"])
     if need_fp.any():
-        raise CaseError(f"column 'flight_parameter', {where(_first(need_fp))}: required for dof = 3 "
-                        "(C_D A/m in m^2/kg)")
+        raise CaseError(f"column 'flight_parameter', {where(_first(need_fp))}: required for "
+                        "dof = 3 (C_D A/m in m^2/kg)")
     bad = cols["alpha"] >= cols["beta"]
     if bad.any():
         i = _first(bad)
-        raise CaseError(f"columns 'alpha', 'beta', {where(i)}: alpha = {cols['alpha'][i]} m must be "
-                        f"less than beta = {cols['beta'][i]} m (the eddy viscosity must grow "
+        raise CaseError(f"columns 'alpha', 'beta', {where(i)}: alpha = {cols['alpha'][i]} m must "
+                        f"be less than beta = {cols['beta'][i]} m (the eddy viscosity must grow "
                         "from the ground up, Section I-B)")
     ratio = updraft_ratio(cols["r1"], cols["latitude"], cols["nu0"], cols["alpha"], cols["beta"])
     bad = ~(ratio <= MAX_UPDRAFT_RATIO)

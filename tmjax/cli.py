@@ -39,7 +39,8 @@ def _check_sweep_flags(args) -> None:
     from .batch import MAX_CHUNK_SIZE
 
     if not 1 <= args.chunk_size <= MAX_CHUNK_SIZE:
-        raise ValueError(f"--chunk-size {args.chunk_size}: must be an integer in [1, {MAX_CHUNK_SIZE}]")
+        raise ValueError(f"--chunk-size {args.chunk_size}: must be an integer in "
+                         f"[1, {MAX_CHUNK_SIZE}]")
     if args.workers is not None and not 1 <= args.workers <= 4096:
         raise ValueError(f"--workers {args.workers}: must be an integer in [1, 4096]")
     if args.max_cases is not None and not 1 <= args.max_cases <= 10**12:

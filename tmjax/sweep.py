@@ -354,8 +354,10 @@ def _stream(seed: int, name: str, stream: int, r: np.ndarray, kind: str) -> np.n
     tag = zlib.crc32(name.encode())
     for b in np.unique(blocks):
         sel = blocks == b
-        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, tag, stream, int(b)])))
-        block = rng.random(_RANDOM_BLOCK) if kind == "uniform" else rng.standard_normal(_RANDOM_BLOCK)
+        seq = np.random.SeedSequence([seed, tag, stream, int(b)])
+        rng = np.random.Generator(np.random.PCG64(seq))
+        block = (rng.random(_RANDOM_BLOCK) if kind == "uniform"
+                 else rng.standard_normal(_RANDOM_BLOCK))
         out[sel] = block[r[sel] % _RANDOM_BLOCK]
     return out
 
@@ -385,7 +387,8 @@ class _Zip:
     def __init__(self, zipped: dict):
         lengths = {k: len(v) if isinstance(v, list) else -1 for k, v in zipped.items()}
         if len(set(lengths.values())) != 1 or -1 in lengths.values() or 0 in lengths.values():
-            raise SpecError(f"[zip]: all entries must be non-empty lists of equal length, got {lengths}")
+            raise SpecError("[zip]: all entries must be non-empty lists of equal length, got "
+                            f"{lengths}")
         for k in zipped:
             _check_field(k, "zip")
         self.keys = list(zipped)
@@ -420,8 +423,8 @@ class _Random:
                 raise SpecError(f"[random] {k}: dist {_show(dist)}; valid: ['uniform', 'normal']")
             extra = set(v) - set(_DIST_KEYS[dist]) - {"dist"}
             if extra:
-                raise SpecError(f"[random] {k}: unknown key(s) {sorted(map(_show, extra))} for dist "
-                                f"{dist!r}; valid: {sorted(_DIST_KEYS[dist]) + ['dist']}")
+                raise SpecError(f"[random] {k}: unknown key(s) {sorted(map(_show, extra))} for "
+                                f"dist {dist!r}; valid: {sorted(_DIST_KEYS[dist]) + ['dist']}")
             if dist == "uniform":
                 if "low" not in v or "high" not in v:
                     raise SpecError(f"[random] {k}: uniform needs 'low' and 'high'")
@@ -532,8 +535,9 @@ class CaseSpace:
             d = cols.pop("distance", np.full(n, FIELD_BY_NAME["ytc0"].default))
             pairs = np.stack([np.asarray(az, float), np.asarray(d, float)], axis=1)
             unique, inverse = np.unique(pairs, axis=0, return_inverse=True)
-            xy = np.array([centre_from_placement(float(a), float(b)) for a, b in unique], dtype=float)
-            cols["xtc0"], cols["ytc0"] = xy[np.reshape(inverse, -1), 0], xy[np.reshape(inverse, -1), 1]
+            xy = np.array([centre_from_placement(float(a), float(b)) for a, b in unique],
+                          dtype=float)[np.reshape(inverse, -1)]
+            cols["xtc0"], cols["ytc0"] = xy[:, 0], xy[:, 1]
         return cols
 
     def frame(self, start: int, stop: int):
