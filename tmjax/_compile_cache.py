@@ -6,6 +6,8 @@ compiled executables on disk. tmjax enables this on import, in
 disable it. Dask/process workers each read the same directory.
 """
 
+import functools
+import hashlib
 import os
 from pathlib import Path
 
@@ -24,3 +26,52 @@ def configure_compilation_cache() -> str | None:
     jax.config.update("jax_compilation_cache_dir", setting)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return setting
+
+
+# -- stored programs -----------------------------------------------------------------------
+# The persistent cache above skips XLA's compilation on a warm start, but not the Python
+# tracing and lowering of the large 6-DOF programs (seconds). ``compiled_program`` also
+# stores the traced program, as a ``jax.export`` serialisation keyed by everything that
+# can change it (the program's own key, the package's source and data files, the JAX
+# version, the precision, the platform); a warm start deserialises it (milliseconds) and
+# its compilation is found in the persistent cache.
+
+
+@functools.lru_cache(maxsize=1)
+def package_digest() -> str:
+    """SHA-256 over the tmjax package's source and data files (the program's provenance)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and p.suffix in (".py", ".toml", ".csv")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def compiled_program(name: str, key, fn, *arg_specs):
+    """``jax.jit(fn)`` compiled for ``arg_specs`` (ShapeDtypeStructs), through the stored
+    program of ``key`` where the cache is on. Returns a compiled callable."""
+    directory = jax.config.jax_compilation_cache_dir
+    if not directory:
+        return jax.jit(fn).lower(*arg_specs).compile()
+    import jaxlib
+
+    ident = repr((key, package_digest(), jax.__version__, jaxlib.__version__, jax.config.jax_enable_x64,
+                  jax.default_backend()))
+    path = Path(directory) / "programs" / f"{name}-{hashlib.sha256(ident.encode()).hexdigest()[:32]}.jaxexport"
+    exported = None
+    if path.is_file():
+        try:
+            exported = jax.export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # a damaged or foreign file: trace again and replace it
+            exported = None
+    if exported is None:
+        exported = jax.export.export(jax.jit(fn))(*arg_specs)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_bytes(exported.serialize())
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    return jax.jit(exported.call).lower(*arg_specs).compile()

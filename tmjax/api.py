@@ -10,6 +10,9 @@ are bit-for-bit independent of all of them (tested).
 
 from __future__ import annotations
 
+import dataclasses
+import os
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import equinox as eqx
@@ -18,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from ._compile_cache import compiled_program
 from .cases import GROUP_FIELDS, NUMERIC_FIELDS, normalise_cases
 from .dynamics import Environment, PointMassState, SixDof, ThreeDof
 from .missiles import make_body
@@ -163,10 +167,12 @@ def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
     return _outputs(model, sol)
 
 
-@lru_cache(maxsize=64)
-def _compiled_queue(group_items: tuple, settings: SolverSettings, queue: int):
-    """The compiled queue program of one group: (params (queue,), n_valid) -> outputs."""
-    group = dict(group_items)
+def _queue_program(group: dict, settings: SolverSettings):
+    """(params (Q,), n_valid) -> (outputs (Q,), loop iterations): a whole queue of cases of
+    one group on ``settings.vector_width`` lanes (:func:`tmjax.solver.ensemble.solve_queue`).
+    The queue always runs forward-only loops (``settings.loop`` concerns ``integrate``)."""
+    settings = dataclasses.replace(settings, loop="lax")
+    width = settings.vector_width
 
     def init(p):
         _, stepper, y0 = _stepper(p, group, settings)
@@ -180,10 +186,30 @@ def _compiled_queue(group_items: tuple, settings: SolverSettings, queue: int):
         return _outputs(model, stepper.finish(state))
 
     def run(params, n_valid):
-        records = solve_queue(init, step, params, n_valid, width=settings.vector_width)
-        return block_map(lambda a: finish(*a), (params, records), serve_width(settings.vector_width))
+        records, iterations = solve_queue(init, step, params, n_valid, width=width)
+        return block_map(lambda a: finish(*a), (params, records), serve_width(width), n_valid), iterations
 
-    return jax.jit(run)
+    return run
+
+
+#: queued cases per compiled program, per lane: 32 trajectories per lane keep the lanes busy
+#: but for the queue's tail (lane efficiency ~0.95 measured, benchmarks/throughput.py)
+QUEUE_PER_LANE = 32
+
+
+def queue_length(settings: SolverSettings) -> int:
+    """Cases per compiled queue program (fixed per vector width, so one program serves any
+    number of cases and any chunk size)."""
+    return QUEUE_PER_LANE * settings.vector_width
+
+
+@lru_cache(maxsize=64)
+def _compiled_queue(group_items: tuple, settings: SolverSettings, queue: int):
+    """The compiled queue program of one group (stored and reused across runs)."""
+    specs = ({k: jax.ShapeDtypeStruct((queue,), jnp.float64) for k in NUMERIC_FIELDS},
+             jax.ShapeDtypeStruct((), jnp.int32))
+    return compiled_program("queue", (group_items, settings, queue), _queue_program(dict(group_items), settings),
+                            *specs)
 
 
 def _group_key(row) -> tuple:
@@ -223,8 +249,13 @@ def padded_batches(frame: pd.DataFrame, chunk_size: int, *, width: int | None = 
                 yield group, rows[start:stop], batch, n
 
 
-def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int = 64,
-             progress=None) -> pd.DataFrame:
+def default_threads() -> int:
+    """Threads of :func:`simulate`: one per core available to this process (at most 8)."""
+    return max(1, min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+
+
+def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int = 2048,
+             threads: int | None = None, progress=None) -> pd.DataFrame:
     """Run every case to ground impact; return the inputs with the outputs appended.
 
     Parameters
@@ -236,29 +267,64 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
         :class:`tmjax.cases.CaseError` before anything is compiled.
     settings : SolverSettings, optional
     chunk_size : int
-        Cases per progress report (and per host-side call); it does not change the
-        arithmetic: the compiled program always has ``settings.vector_width`` lanes.
+        Cases per call of the compiled queue program (at most :func:`queue_length`: 32 per
+        lane) and per progress report. Each call runs its cases on
+        ``settings.vector_width`` lanes that are refilled as trajectories end, so lanes idle
+        only in the call's tail: larger chunks keep more lanes busy (lane efficiency in
+        ``df.attrs``). It does not change the arithmetic: results are bit-identical for any
+        chunk size, order, N or thread count.
+    threads : int, optional
+        Queues run concurrently on this many threads (default: one per core). A group
+        of cases is split over the threads when it has at least 16 vector widths of
+        cases per thread (a shorter split would leave more lanes idle in the tails).
     progress : callable(n_done), optional
 
     Returns
     -------
     pandas.DataFrame
         Inputs plus :data:`OUTPUT_COLUMNS` (SI). ``status`` is "ok" for a ground impact;
-        other statuses carry NaN outputs. Units are in ``df.attrs["units"]``.
+        other statuses carry NaN outputs. Units are in ``df.attrs["units"]``; the lane
+        efficiency (attempted steps / (lanes x loop iterations)) in
+        ``df.attrs["lane_efficiency"]``.
     """
     settings = settings or SolverSettings()
     frame = normalise_cases(cases)
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size: {chunk_size!r}; must be an integer >= 1")
+    threads = default_threads() if threads is None else threads
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads: {threads!r}; must be an integer >= 1")
     results = {name: np.full(len(frame), np.nan) for name in OUTPUT_COLUMNS if name != "status"}
     status = np.full(len(frame), Status.INVALID, dtype=int)
-    queue = -(-chunk_size // serve_width(settings.vector_width)) * serve_width(settings.vector_width)
-    for group, target, batch, n in padded_batches(frame, chunk_size, width=queue):
-        fn = _compiled_queue(tuple(sorted(group.items())), settings, queue)
-        out = jax.device_get(fn(batch, n))
-        for name in results:
-            results[name][target] = np.asarray(out[name])[:n]
-        status[target] = np.asarray(out["status"])[:n]
-        if progress is not None:
-            progress(n)
+    width = settings.vector_width
+    queue = queue_length(settings)
+    jobs = []
+    for group, rows, _, _ in padded_batches(frame, len(frame), width=1):
+        # split a large group over the threads, each part in queues of at most chunk_size
+        parts = max(1, min(threads, len(rows) // (16 * width)))
+        per_part = min(chunk_size, queue, -(-len(rows) // parts))
+        jobs += [(group, chunk) for chunk in _chunks(frame, rows, per_part, queue)]
+    programs = {}
+    for group, _ in jobs:  # compile in this thread, before any queue runs
+        key = tuple(sorted(group.items()))
+        if key not in programs:
+            programs[key] = _compiled_queue(key, settings, queue)
+    lane_steps = [0, 0]
+
+    def run(job):
+        group, (target, batch, n) = job
+        out, iterations = jax.device_get(programs[tuple(sorted(group.items()))](batch, np.int32(n)))
+        return target, n, out, int(iterations)
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for target, n, out, iterations in pool.map(run, jobs):
+            for name in results:
+                results[name][target] = np.asarray(out[name])[:n]
+            status[target] = np.asarray(out["status"])[:n]
+            lane_steps[0] += int(np.sum(out["steps"][:n] + out["rejected_steps"][:n]))
+            lane_steps[1] += iterations * width
+            if progress is not None:
+                progress(n)
     df = frame.copy()
     failed = status != Status.OK
     for name, values in results.items():
@@ -267,7 +333,18 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
         df[name] = values
     df["status"] = [STATUS_NAMES[int(s)] for s in status]
     df.attrs["units"] = {**{f: u for f, u in _input_units().items()}, **OUTPUT_COLUMNS}
+    df.attrs["lane_efficiency"] = lane_steps[0] / lane_steps[1] if lane_steps[1] else float("nan")
     return df
+
+
+def _chunks(frame, rows, size, queue):
+    """(target rows, numeric arrays padded to ``queue`` rows, n) for chunks of ``rows``."""
+    numeric = {k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS}
+    for start in range(0, len(rows), size):
+        stop = min(start + size, len(rows))
+        n = stop - start
+        yield rows[start:stop], {k: np.concatenate([v[start:stop], np.repeat(v[stop - 1:stop], queue - n)])
+                                 for k, v in numeric.items()}, n
 
 
 def _input_units():

@@ -9,7 +9,8 @@ loop. Only the tail of the queue, the last trajectories in flight, leaves lanes 
 
 Reproducibility: a case's arithmetic never depends on which lane, when, or beside which
 other cases it runs. Every per-case computation runs at a fixed width: the loop body at
-``width`` lanes, initial states and refills ``serve_width`` at a time, the finishing
+``width`` lanes, initial states ``serve_width`` at a time (the lanes start empty and
+fill in the first iterations), the finishing
 ``serve_width`` at a time (:func:`block_map`); so results are bit-identical whatever the
 queue order, its length or the chunking (tested), for one ``width``. A lane's NaN never
 touches another lane: lanes interact only through the case indices.
@@ -52,7 +53,8 @@ def solve_queue(init, step, params, n_valid, *, width: int):
     step : (case params, loop state) -> loop state (one attempted step)
     params : pytree of (Q, ...) arrays, one row per queued case
     n_valid : number of real cases (rows past it are padding and never run)
-    Returns the loop states stacked (Q, ...) in case order (rows past n_valid: zeros).
+    Returns the loop states stacked (Q, ...) in case order (rows past n_valid: zeros) and
+    the number of loop iterations (lane efficiency = attempted steps / (width x iterations)).
     """
     queue = jax.tree.leaves(params)[0].shape[0]
     serve = serve_width(width)
@@ -65,7 +67,7 @@ def solve_queue(init, step, params, n_valid, *, width: int):
     lanes = _set_status(lanes, jnp.zeros(width, dtype=jnp.result_type(blank.status)))
     lane_params = jax.tree.map(lambda x: jnp.broadcast_to(x, (width,) + jnp.shape(x)), one)
     lane_case = jnp.full(width, queue)
-    n_valid = jnp.asarray(n_valid)
+    n_valid = jnp.asarray(n_valid).astype(jnp.result_type(int))
 
     def needs_service(lanes, lane_case, next_case):
         ended = (lanes.status != RUNNING) & (lane_case < queue)
@@ -87,31 +89,49 @@ def solve_queue(init, step, params, n_valid, *, width: int):
         lane_case = lane_case.at[slots].set(jnp.where(load, new_case, queue), mode="drop")
         return lanes, lane_params, lane_case, next_case + jnp.sum(load), records
 
-    def body(carry):
-        lanes, lane_params, lane_case, next_case, records = carry
+    def body(loop):
+        (lanes, lane_params, lane_case, next_case, records), iterations = loop
         stepped = jax.vmap(step)(lane_params, lanes)
         lanes = _select(lanes.status == RUNNING, stepped, lanes)
         carry = (lanes, lane_params, lane_case, next_case, records)
-        return jax.lax.cond(jnp.any(needs_service(lanes, lane_case, next_case)), refill, lambda c: c, carry)
+        carry = jax.lax.cond(jnp.any(needs_service(lanes, lane_case, next_case)), refill, lambda c: c, carry)
+        return carry, iterations + 1
 
-    def busy(carry):
+    def busy(loop):
+        carry = loop[0]
         return jnp.any(carry[2] < queue) | (carry[3] < n_valid)
 
+    # the lanes start empty and fill ``serve`` at a time in the first iterations (the same
+    # refill code as later: one copy of it in the program)
     carry = (lanes, lane_params, lane_case, jnp.asarray(0), records)
-    carry = jax.lax.fori_loop(0, -(-width // serve), lambda _, c: refill(c), carry)
-    return jax.lax.while_loop(busy, body, carry)[4]
+    carry, iterations = jax.lax.while_loop(busy, body, (carry, jnp.asarray(0)))
+    return carry[4], iterations
 
 
 def _set_status(states, status):
     return eqx.tree_at(lambda s: s.status, states, status)
 
 
-def block_map(fn, tree, block: int):
+def block_map(fn, tree, block: int, n_valid=None):
     """``vmap(fn)`` over the leading axis, ``block`` rows at a time (a fixed width, so the
-    arithmetic does not depend on the number of rows); the row count must divide by it."""
+    arithmetic does not depend on the number of rows); the row count must divide by it.
+    Blocks wholly past ``n_valid`` rows are skipped (their outputs are zeros)."""
     rows = jax.tree.leaves(tree)[0].shape[0]
     if rows % block:
         raise ValueError(f"block_map: {rows} rows are not a multiple of the block {block}")
     blocks = jax.tree.map(lambda x: x.reshape((rows // block, block) + x.shape[1:]), tree)
-    out = jax.lax.map(jax.vmap(fn), blocks)
+    batched = jax.vmap(fn)
+    if n_valid is None:
+        out = jax.lax.map(batched, blocks)
+    else:
+        proto = jax.eval_shape(batched, jax.tree.map(lambda x: x[0], blocks))
+        zeros = lambda _: jax.tree.map(lambda sd: jnp.zeros(sd.shape, sd.dtype), proto)  # noqa: E731
+
+        n_valid = jnp.asarray(n_valid).astype(jnp.result_type(int))
+
+        def one(args):
+            i, b = args
+            return jax.lax.cond(i * block < n_valid, batched, zeros, b)
+
+        out = jax.lax.map(one, (jnp.arange(rows // block), blocks))
     return jax.tree.map(lambda x: x.reshape((rows,) + x.shape[2:]), out)

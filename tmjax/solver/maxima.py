@@ -94,9 +94,12 @@ def refine_step(monitors, companions, interp, t, y, h, ts, ys, t_end, y_end, sam
         yy = interp.evaluate(tt)
         return monitors(tt, yy)[j], companions(tt, yy), yy
 
-    v_vertex, c_vertex, y_vertex = jax.vmap(monitor_at)(t_vertex, kk)
     t_sample = jax.lax.stop_gradient(ts[best])
-    v_sample, c_sample, y_sample = jax.vmap(monitor_at)(t_sample, kk)
+    # the vertices and the best samples of all monitors, in one evaluation
+    v_both, c_both, y_both = jax.vmap(monitor_at)(jnp.concatenate([t_vertex, t_sample]), jnp.concatenate([kk, kk]))
+    v_vertex, v_sample = v_both[:k], v_both[k:]
+    c_vertex, c_sample = c_both[:k], c_both[k:]
+    y_vertex, y_sample = jax.tree.map(lambda x: x[:k], y_both), jax.tree.map(lambda x: x[k:], y_both)
     v_sample = jnp.where(valid[best], v_sample, -jnp.inf)
     v_vertex = jnp.where(jnp.isfinite(v_vertex) & vertex_inside, v_vertex, -jnp.inf)
     use_vertex = v_vertex > v_sample

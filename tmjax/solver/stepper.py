@@ -318,32 +318,36 @@ class Stepper(eqx.Module):
         maxima, t_final, y_final, saved = s.maxima, s.t, s.y, s.saved
         if not self.events:
             samples = self.settings.samples
-            # the maxima in their candidate steps (each monitor's own)
             c = s.candidates
-
-            def candidate(j, t0, t1, y0, ss):
-                interp, ts, ys = self._samples(t0, t1, y0, ss)
-                p = refine_step(self.monitors, self.companions, interp, t0, y0, t1 - t0, ts, ys, t1,
-                                jax.tree.map(lambda x: x[-1], ys), samples)
-                return p.value[j], p.time[j], p.companions[j]
-
-            k = c.estimate.shape[0]
-            found = jnp.isfinite(c.estimate)  # else no accepted step: a safe dummy step
-            value, time, comp = jax.vmap(candidate)(jnp.arange(k), c.t0, jnp.where(found, c.t1, c.t0 + 1.0),
-                                                    c.y0, c.solver_state)
-            maxima, _ = maxima.update(found, value, time, comp)
-            # the impact, in the step that reached the ground (recomputed from its start)
             hit = status == Status.OK
-            t1 = jnp.where(hit, s.t1, s.t + 1.0)
-            interp, ts, ys = self._samples(s.t, t1, s.y, s.solver_state)
-            ts_all = jnp.sort(jnp.concatenate([ts, jnp.where(hit, s.dip_time, t1)[None]]))
-            below = jax.vmap(lambda tt: self.height(interp.evaluate(tt)))(ts_all) <= 0.0
-            t_impact, y_impact = locate_impact(self.vector_field, self.height, interp, s.t, ts_all, below)
-            p = refine_step(self.monitors, self.companions, interp, s.t, s.y, t1 - s.t, ts, ys, t_impact, y_impact, samples)
-            maxima, _ = maxima.update(hit, p.value, p.time, p.companions)
+            # recompute, in one vmap, each monitor's candidate step and the step that reached
+            # the ground (from its start); steps never taken are safe dummies of length 1 s
+            found = jnp.isfinite(c.estimate)
+            rows = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y[None]]), a, b)  # noqa: E731
+            t0s = jnp.concatenate([c.t0, s.t[None]])
+            t1s = jnp.concatenate([jnp.where(found, c.t1, c.t0 + 1.0), jnp.where(hit, s.t1, s.t + 1.0)[None]])
+            interp, ts, ys = jax.vmap(self._samples)(t0s, t1s, rows(c.y0, s.y), rows(c.solver_state, s.solver_state))
+            last = lambda tree: jax.tree.map(lambda x: x[-1], tree)  # noqa: E731
+            k = c.estimate.shape[0]
+
+            # the impact, in the last step
+            t1, final, ts_f = t1s[-1], last(interp), ts[-1]
+            ts_all = jnp.sort(jnp.concatenate([ts_f, jnp.where(hit, s.dip_time, t1)[None]]))
+            below = jax.vmap(lambda tt: self.height(final.evaluate(tt)))(ts_all) <= 0.0
+            t_impact, y_impact = locate_impact(self.vector_field, self.height, final, s.t, ts_all, below)
+            # the peaks of every step up to its end (the last step: up to the impact), in one vmap
+            t_end = jnp.concatenate([t1s[:-1], t_impact[None]])
+            y_end = rows(jax.tree.map(lambda x: x[:-1, -1], ys), y_impact)
+            refine = lambda i, t0, y0, h, tt, yy, te, ye: refine_step(  # noqa: E731
+                self.monitors, self.companions, jax.tree.map(lambda x: x[i], interp), t0, y0, h, tt, yy, te, ye,
+                samples)
+            p = jax.vmap(refine)(jnp.arange(k + 1), t0s, rows(c.y0, s.y), t1s - t0s, ts, ys, t_end, y_end)
+            kk = jnp.arange(k)
+            maxima, _ = maxima.update(found, p.value[kk, kk], p.time[kk, kk], p.companions[kk, kk])
+            maxima, _ = maxima.update(hit, p.value[k], p.time[k], p.companions[k])
             t_final, y_final = jnp.where(hit, t_impact, s.t), _where(hit, y_impact, s.y)
             if self.save_ts is not None:
-                saved = self._save(saved, hit, s.t, t1, t_impact, interp)
+                saved = self._save(saved, hit, s.t, t1, t_impact, final)
         records = s.peaks
         return Solution(
             maxima=maxima.value, argmax_time=maxima.time, at_max=maxima.companions, t_final=t_final,
