@@ -12,7 +12,8 @@ import pytest
 
 import tmjax
 from tmjax.sensitivity import finite_differences, sensitivity
-from tmjax.solve import MaxKind, SolverSettings, Status, integrate
+from tmjax.solver.integrate import integrate
+from tmjax.solver.settings import MaxKind, SolverSettings, Status
 
 # dtmin: at 1e-12 the error controller crosses the jump of w at r = r1 only with steps ~1e-12 s
 FD_SETTINGS = tmjax.SolverSettings(rtol=1e-12, atol=1e-12, dtmin=1e-15)

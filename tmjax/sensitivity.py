@@ -43,8 +43,11 @@ parameters outnumber the outputs by more than 4 to 1.
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache
+import sys
+import time
+from collections.abc import Callable
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -53,7 +56,13 @@ import pandas as pd
 
 from .api import OUTPUT_COLUMNS, _case_outputs, _monitors, build_model, padded_batches
 from .cases import NUMERIC_FIELDS, normalise_cases
-from .solve import STATUS_NAMES, MaxKind, SolverSettings, Status, integrate
+from .solver.controller import pid_controller
+from .solver.events import BISECTION_STEPS, first_bracket
+from .solver.integrate import run_loop
+from .solver.maxima import PeakRecords, RunningMaxima, refine_step
+from .solver.settings import STATUS_NAMES, MaxKind, SolverSettings, Status
+from .solver.status import RUNNING, step_status
+from .solver.stepper import LoopState, Stepper
 from .sweep import centre_from_placement, placement_from_centre
 
 __all__ = ["sensitivity", "finite_differences", "derivative_flags", "DERIVED_PARAMETERS", "SENSITIVITY_OUTPUTS", "case_sensitivities"]
@@ -74,7 +83,7 @@ SENSITIVITY_OUTPUTS = _MAXIMA + ("height_at_max_speed",) + _IMPACT
 _DEFAULT_OUTPUTS = ("max_speed", "range", "max_height", "impact_speed")
 _FLAG_CORNER, _FLAG_TIE, _FLAG_GRAZING = 1, 2, 4
 #: RK4 steps in s = sqrt(z) from the end of the adaptive integration to the ground.
-_END_GAME_STEPS = 4
+_END_GAME_STEPS = 16
 _FLAG_NAMES = {_FLAG_CORNER: "corner", _FLAG_TIE: "tie", _FLAG_GRAZING: "grazing"}
 
 
@@ -119,6 +128,10 @@ def _where_tree(pred, a, b):
     return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
 
 
+def _per_k(mask, a, b):
+    return jax.tree.map(lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
+
+
 def _rms_lanes(tree):
     """(n,) RMS over all leaves of a pytree whose leaves have a leading axis n."""
     leaves = jax.tree.leaves(tree)
@@ -133,20 +146,189 @@ def _rms(tree):
 
 
 def _error_norm(weight):
-    """max(RMS error of the state, weight x RMS error of each tangent) (point 1 of the module doc).
+    """Error norm of the controller on the state (y, dy) (point 1 of the module doc).
 
-    The controller scales every component by atol + rtol |y|; ``weight`` = rtol /
-    tangent_tolerance makes the tangents' effective tolerance ``tangent_tolerance``.
+    ``weight`` None: the RMS error of the state alone (the tangents ride on the state's
+    steps, CVODES' ``errconS = False``); else max(RMS error of the state, weight x RMS
+    error of each tangent), weight = rtol / tangent_tolerance.
     """
     def norm(err):
         primal, tangents = err
+        if weight is None:
+            return _rms(primal)
         return jnp.maximum(_rms(primal), weight * jnp.max(_rms_lanes(tangents)))
 
     return norm
 
 
+def _gated_bisect(needed, same_side, lo, hi, steps: int = BISECTION_STEPS):
+    """:func:`tmjax.solver.events.bisect` where ``needed``: a while loop, so that under
+    ``vmap`` the halvings run only in steps where some lane has a bracket (the same
+    arithmetic as the fixed-count loop where it runs)."""
+    sg = jax.lax.stop_gradient
+
+    def body(c):
+        i, a, b = c
+        mid = 0.5 * (a + b)
+        s = same_side(mid)
+        return i + 1, jnp.where(s, mid, a), jnp.where(s, b, mid)
+
+    _, lo, hi = jax.lax.while_loop(lambda c: needed & (c[0] < steps), body, (jnp.asarray(0), sg(lo), sg(hi)))
+    return lo, hi
+
+
+def _maybe(pred, fn, x):
+    """fn(x) where ``pred``, else x: a loop of at most one iteration, so that under ``vmap``
+    fn runs only in steps where some lane needs it (a ``lax.cond`` would run it always)."""
+    def body(c):
+        return jnp.asarray(False), fn(c[1])
+
+    return jax.lax.while_loop(lambda c: c[0], body, (pred, x))[1]
+
+
+#: a step that ends above the ground with an estimated time to impact below this many
+#: ``impact_time_tolerance`` is the last adaptive step
+_NEAR = 1.5
+
+
+class _TangentStepper(Stepper):
+    """The events mode of :class:`~tmjax.solver.stepper.Stepper` for the state (y, dy)
+    of the forward sensitivities (module docstring, "Cost").
+
+    Every step is sampled, searched (ground, switch surfaces) and refined (maxima) on the
+    interpolant of the primal y alone; the full interpolant of (y, dy) is evaluated only
+    where a state is kept: the step's cut (switch or ground), the maxima. The bisections
+    and the state reset at a switch run only in steps that need them (:func:`_gated_bisect`,
+    :func:`_maybe`). ``height``, ``monitors``, ``companions``, ``switches`` and
+    ``primal_field`` act on y; ``vector_field``, ``on_switch``, ``kinks``, ``jumps`` and
+    ``norm`` on (y, dy).
+
+    The ground: a step that reaches it is retried to end ``impact_time_tolerance`` before
+    the impact (the root on the interpolant), so that no step integrates the tangents
+    into the ground, where the inflow ~ sqrt(z) makes df/dy ~ 1/sqrt(z); the caller
+    integrates the last stretch in s = sqrt(z). A step that ends with an estimated time
+    to impact below 1.5 ``impact_time_tolerance`` ends the flight.
+    """
+
+    primal_field: Callable | None = None
+    time_to_ground: object = None  # impact_time_tolerance (may be traced) [s]
+
+    def init(self, y0, t_max) -> LoopState:
+        solver, term, controller = self.solver, self.term, self.controller
+        t0 = jnp.asarray(0.0)
+        t_max = jnp.asarray(t_max, dtype=t0.dtype)
+        y = y0[0]
+        # the initial step from the primal alone (Hairer's estimate, as for simulate): the
+        # augmented field is not traced for it
+        primal_term = diffrax.ODETerm(lambda tt, yy, args: self.primal_field(tt, yy))
+        tnext, _ = pid_controller(self.settings).init(primal_term, t0, t_max, y, None, None, solver.func,
+                                                      solver.error_order(term))
+        tnext, ctrl_state = controller.init(term, t0, t_max, y0, jnp.minimum(tnext, t_max) - t0, None,
+                                            solver.func, solver.error_order(term))
+        tnext = jnp.minimum(tnext, t_max)
+        solver_state = solver.init(term, t0, tnext, y0, None)
+        m0, c0 = self.monitors(t0, y), self.companions(t0, y)
+        _, m0_rate = jax.jvp(self.monitors, (t0, y), (jnp.ones_like(t0), self.primal_field(t0, y)))
+        return LoopState(
+            t=t0, y=y0, t1=tnext, t_max=t_max, solver_state=solver_state, controller_state=ctrl_state,
+            made_jump=jnp.asarray(False), status=jnp.asarray(RUNNING), steps=jnp.asarray(0),
+            accepted=jnp.asarray(0), maxima=RunningMaxima.start(t0, m0, c0),
+            peaks=PeakRecords.start(t0, y0, m0, m0_rate),
+            # carried, not recomputed (Stepper.init: a recomputed sign after a restart may
+            # disagree with the bisection's)
+            side=self.switches(t0, y) > 0.0,
+        )
+
+    def step(self, s: LoopState) -> LoopState:
+        solver, term, settings = self.solver, self.term, self.settings
+        y1, y_err, dense, solver_state1, solver_result = solver.step(
+            term, s.t, s.t1, s.y, None, s.solver_state, s.made_jump)
+        finite = _all_finite(y1) & _all_finite(y_err)
+        y_err = jax.tree.map(lambda e: jnp.where(finite, e, jnp.inf), y_err)
+        y1 = _where_tree(finite, y1, s.y)
+        keep, t_new, tnext, made_jump, ctrl_state, ctrl_result = self.controller.adapt_step_size(
+            s.t, s.t1, s.y, y1, None, y_err, solver.error_order(term), s.controller_state)
+        keep = keep & finite
+        tnext = jnp.minimum(tnext, s.t_max)
+        full = solver.interpolation_cls(t0=s.t, t1=s.t1, **dense)
+        primal = solver.interpolation_cls(t0=s.t, t1=s.t1, **{k: v[0] for k, v in dense.items()})
+        t, t1 = s.t, s.t1
+        h = t1 - t
+        ts = t + self._fractions() * h
+        ys = _where_tree(finite, jax.vmap(primal.evaluate)(ts),
+                         jax.tree.map(lambda x: jnp.broadcast_to(x, ts.shape + x.shape), s.y[0]))
+        # the ground: a sample at or below it, or a step end just above it
+        z = jax.vmap(self.height)(ys)
+        below = z <= 0.0
+        ground = keep & jnp.any(below)
+        tol = self.time_to_ground
+        z_rate = (z[-1] - z[-2]) * settings.samples / h
+        near = keep & ~ground & (z_rate < 0.0) & (z[-1] > 0.0) & (z[-1] <= -_NEAR * tol * z_rate)
+        g_lo, g_hi, _ = first_bracket(t, ts, below)
+        lo, hi = _gated_bisect(ground, lambda tt: self.height(primal.evaluate(tt)) > 0.0, g_lo, g_hi)
+        t_root = jax.lax.stop_gradient(0.5 * (lo + hi))
+        # the first crossing of a switch surface (events.locate_crossing, gated)
+        crossed_at = (jax.vmap(self.switches)(ts, ys) > 0.0) != s.side[None, :]
+        any_j = jnp.any(crossed_at, axis=0)
+        j = jnp.argmin(jnp.where(any_j, ts[jnp.argmax(crossed_at, axis=0)], jnp.inf))
+        crossed = keep & jnp.any(any_j)
+        c_lo, c_hi, _ = first_bracket(t, ts, crossed_at[:, j])
+        side_j = s.side[j]
+        _, t_cross = _gated_bisect(
+            crossed, lambda tt: (self.switches(tt, primal.evaluate(tt))[j] > 0.0) == side_j, c_lo, c_hi)
+        t_cross = jax.lax.stop_gradient(t_cross)
+        cross = crossed & ~(ground & (t_root <= t_cross))
+        ground = ground & ~cross
+        near = near & ~cross
+        t_land = t_root - tol
+        retry = ground & (t_land > t + 0.25 * tol)
+        at_root = ground & ~retry
+        hit = at_root | near
+        accept = keep & ~retry
+        t_end = jnp.where(cross, t_cross, jnp.where(at_root, t_root, t1))
+        y_end = _where_tree(cross | at_root, full.evaluate(t_end), y1)
+        peaks = refine_step(self.monitors, self.companions, primal, t, s.y[0], h, ts, ys, t_end, y_end[0],
+                            settings.samples)
+        k = peaks.time.shape[0]
+        states = _per_k(peaks.end_better, jax.tree.map(lambda x: jnp.broadcast_to(x, (k,) + x.shape), y_end),
+                        jax.vmap(full.evaluate)(peaks.time))
+        peaks = eqx.tree_at(lambda p: p.state, peaks, states)
+        maxima, improve = s.maxima.update(accept, peaks.value, peaks.time, peaks.companions)
+        records = s.peaks.update(peaks, improve, accept, hit, h)
+        y_end = _maybe(cross, lambda yy: self.on_switch(t_cross, yy, j, side_j), y_end)
+        t_next = jnp.where(accept, t_end, t)
+        y_next = _where_tree(accept, y_end, s.y)
+        side = jnp.where(cross & (jnp.arange(s.side.shape[0]) == j), ~s.side, s.side)
+        tnext = jnp.where(cross, jnp.minimum(t_cross + (tnext - t_new), s.t_max), tnext)
+        tnext = jnp.where(retry, t_land, tnext)
+        made_jump = jnp.where(retry, s.made_jump, made_jump | cross)  # restart after a switch
+        ctrl_state = _where_tree(retry, s.controller_state, ctrl_state)
+        steps = s.steps + 1
+        status = step_status(
+            hit=hit, reached_t_max=accept & ~cross & (t1 >= s.t_max),
+            solver_failed=(solver_result != diffrax.RESULTS.successful) | (ctrl_result != diffrax.RESULTS.successful),
+            rejected_nonfinite=~keep & ~finite, dt=tnext - t_next, settings=settings, steps=steps)
+        return eqx.tree_at(
+            lambda q: (q.t, q.y, q.t1, q.solver_state, q.controller_state, q.made_jump, q.status, q.steps,
+                       q.accepted, q.maxima, q.peaks, q.side),
+            s,
+            (t_next, y_next, tnext, _where_tree(accept, solver_state1, s.solver_state), ctrl_state, made_jump,
+             status, steps, s.accepted + accept.astype(steps.dtype), maxima, records, side),
+        )
+
+
+def _all_finite(tree):
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def _batched_jvp(fn, primals, tangents):
+    """fn(*primals) and its JVPs along a leading axis of ``tangents`` (one linearisation,
+    the directions batched: the primal computation is not repeated per direction)."""
+    return jax.vmap(lambda *d: eqx.filter_jvp(fn, primals, d), out_axes=(None, 0))(*tangents)
+
+
 def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt: tuple,
-                       impact_time_tolerance: float = 1e-8, tangent_tolerance: float = 1e-7):
+                       impact_time_tolerance: float = 1e-5, tangent_tolerance: float | None = 1e-7):
     """Outputs and their derivatives for one case (traceable; vmapped by :func:`sensitivity`).
 
     Returns (values, derivs, diagnostics, status, steps): dicts over
@@ -170,9 +352,8 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         return m.vector_field(t, y)
 
     def tangent_map(fn, y, dy):
-        """vmap over lanes of the JVP of fn(y, model) with tangents (dy_i, dmodel_i)."""
-        out = fn(y, model)
-        d = jax.vmap(lambda a, b: eqx.filter_jvp(fn, (y, model), (a, b))[1])(dy, dmodel)
+        """fn(y, model) and its JVPs with tangents (dy_i, dmodel_i), i = 1 .. n."""
+        out, d = _batched_jvp(fn, (y, model), (dy, dmodel))
         return out, _zeros_for_none(d, out, n)
 
     def augmented_field(t, state, args):
@@ -193,36 +374,35 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         radial = radial / jnp.sqrt(jnp.sum(radial**2) + 1e-300)
         # evaluate f on each side of the surface: nudge the translated point radially
         delta = 1e-7 * model.tornado.r1 * jnp.where(side_before, 1.0, -1.0)
+
         def nudged(sign):
-            return eqx.tree_at(lambda s: s.position, y, y.position + sign * delta * radial)
-        f_before = field(t, nudged(1.0), model)
-        f_after = field(t, nudged(-1.0), model)
+            return eqx.tree_at(lambda q: q.position, y, y.position + sign * delta * radial)
+
+        f_sides = jax.vmap(lambda sign: field(t, nudged(sign), model))(jnp.array([1.0, -1.0]))
+        f_before, f_after = jax.tree.map(lambda x: x[0], f_sides), jax.tree.map(lambda x: x[1], f_sides)
 
         def g(tt, yy, mm):
-            return mm.discontinuities(tt, yy)[jnp.minimum(j, 1)]
+            return mm.discontinuities(tt, yy)[j]
 
         _, g_rate = jax.jvp(lambda tt, yy: g(tt, yy, model), (t, y), (jnp.ones_like(t), f_before))
         _, dg = tangent_map(lambda yy, mm: g(t, yy, mm), y, dy)  # (n,)
         factor = dg / jnp.where(g_rate == 0.0, 1.0, g_rate)
         jump = jax.tree.map(lambda a, b: a - b, f_after, f_before)
-        dy_new = jax.tree.map(lambda s, d: s + factor.reshape((-1,) + (1,) * d.ndim) * d[None], dy, jump)
-        # switches past the first two are kinks: f is continuous there, no jump
-        return (y, _where_tree(j < 2, dy_new, dy))
+        return (y, jax.tree.map(lambda s_, d: s_ + factor.reshape((-1,) + (1,) * d.ndim) * d[None], dy, jump))
 
-    sol = integrate(
-        augmented_field,
-        (y0, dy0),
-        t_max=params["t_max"],
+    stepper = _TangentStepper(
+        vector_field=augmented_field, height=height, monitors=monitors, companions=companions,
         settings=settings,
-        height=lambda s: height(s[0]),
-        monitors=lambda t, s: monitors(t, s[0]),
-        companions=lambda t, s: companions(t, s[0]),
-        norm=_error_norm(settings.rtol / max(tangent_tolerance, settings.rtol)),
-        switches=lambda t, s: jnp.concatenate([model.discontinuities(t, s[0]), model.kinks(t, s[0])]),
-        on_switch=saltation,
-        record_states=True,
-        impact_time_tolerance=impact_time_tolerance,
+        # kinks of the vector field: steps land on them (KinkLandingController), no restart
+        kinks=lambda t, s: model.kinks(t, s[0]), jumps=lambda t, s: model.discontinuities(t, s[0]),
+        # the wind's jumps: the integration stops there and the tangents jump
+        switches=lambda t, y: model.discontinuities(t, y), on_switch=saltation,
+        norm=_error_norm(None if tangent_tolerance is None
+                         else settings.rtol / jnp.maximum(tangent_tolerance, settings.rtol)),
+        record_states=True, time_to_ground=jnp.asarray(impact_time_tolerance),
+        primal_field=lambda t, y: field(t, y, model),
     )
+    sol = stepper.finish(run_loop(lambda st: stepper.step(st), stepper.init((y0, dy0), params["t_max"]), settings))
     t_final = sol.t_final
 
     def impact_map(y, m):
@@ -235,30 +415,29 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         measured), while in s the right-hand side is smooth and classical RK4 is exact to
         far below the tolerance. Its derivative carries dt*/dp.
         """
-        def rate(t, yy):
-            f = field(t, yy, m)
-            _, z_rate = jax.jvp(lambda q: height_of(q, m), (yy,), (f,))
-            k = 2.0 / jnp.where(z_rate < 0.0, z_rate, -1.0)
+        def rhs(ss, tt, q):  # d(t, y)/ds
+            f = field(tt, q, m)
+            _, z_rate = jax.jvp(lambda qq: height_of(qq, m), (q,), (f,))
+            k = 2.0 * ss / jnp.where(z_rate < 0.0, z_rate, -1.0)
             return k, jax.tree.map(lambda a: a * k, f)
+
+        # classical RK4 as a loop over steps and stages (the vector field traced once)
+        c_stage = jnp.array([0.0, 0.5, 0.5, 1.0])
+        w_stage = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
         def step(carry, _):
             s, t, yy, ds = carry
 
-            def rhs(ss, tt, q):  # d(t, y)/ds = s * rate
-                k, f = rate(tt, q)
-                return ss * k, jax.tree.map(lambda a: ss * a, f)
+            def stage(acc, cw):
+                kt, ky, sum_t, sum_y = acc
+                c, w = cw
+                kt, ky = rhs(s + c * ds, t + c * ds * kt, jax.tree.map(lambda a, b: a + c * ds * b, yy, ky))
+                return (kt, ky, sum_t + w * kt, jax.tree.map(lambda a, b: a + w * b, sum_y, ky)), None
 
-            def add(q, d, c):
-                return jax.tree.map(lambda a, b: a + c * b, q, d)
-
-            k1t, k1 = rhs(s, t, yy)
-            k2t, k2 = rhs(s + 0.5 * ds, t + 0.5 * ds * k1t, add(yy, k1, 0.5 * ds))
-            k3t, k3 = rhs(s + 0.5 * ds, t + 0.5 * ds * k2t, add(yy, k2, 0.5 * ds))
-            k4t, k4 = rhs(s + ds, t + ds * k3t, add(yy, k3, ds))
-            t_new = t + ds / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
-            y_new = jax.tree.map(lambda a, b1, b2, b3, b4: a + ds / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
-                                 yy, k1, k2, k3, k4)
-            return (s + ds, t_new, y_new, ds), None
+            zero_y = jax.tree.map(jnp.zeros_like, yy)
+            (_, _, sum_t, sum_y), _ = jax.lax.scan(stage, (jnp.zeros_like(t), zero_y, jnp.zeros_like(t), zero_y),
+                                                   (c_stage, w_stage))
+            return (s + ds, t + ds * sum_t, jax.tree.map(lambda a, b: a + ds * b, yy, sum_y), ds), None
 
         z = height_of(y, m)
         above = z > 0.0
@@ -273,11 +452,15 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         y_newton = jax.tree.map(lambda a, b: a + b * tau, y, f)
         return _where_tree(above, y_hit, y_newton), jnp.where(above, t_hit, t_final + tau)
 
+    def model_monitors(t, y, m):
+        return _monitors(m)[0](t, y)
+
     def impact_outputs(y, m):
+        """The impact outputs and the monitors at the impact (maxima there)."""
         ys, ts = impact_map(y, m)
         ref = m.reference_point(ys)
         v, x = ref.velocity, ref.position
-        return jnp.stack([
+        return jnp.concatenate([jnp.stack([
             jnp.sqrt(x[0] ** 2 + x[1] ** 2 + 1e-300),
             jnp.sqrt(jnp.sum(v * v)),
             jnp.sqrt(v[0] ** 2 + v[1] ** 2 + 1e-300),
@@ -285,54 +468,55 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
             ts,
             x[0],
             x[1],
-        ])
+        ]), model_monitors(ts, ys, m)])
 
     y_f, dy_f = sol.y_final
-    impact_values, impact_derivs = tangent_map(impact_outputs, y_f, dy_f)  # (7,), (n, 7)
+    impact_values, impact_derivs = tangent_map(impact_outputs, y_f, dy_f)  # (11,), (n, 11)
+    n_imp = len(_IMPACT)
 
-    def model_monitors(t, y, m):
-        return _monitors(m)[0](t, y)
+    def monitors_and_rates(t, y, m):
+        """The monitors and their time rates along the flow (one vector field)."""
+        f = field(t, y, m)
+        mon, rate = jax.jvp(lambda tt, yy: model_monitors(tt, yy, m), (t, y), (jnp.ones_like(t), f))
+        return jnp.concatenate([mon, rate])
+
+    def at_maximum(t_k, y_k, dy_k):
+        """monitors_and_rates at a recorded maximum and its JVPs along the n parameter
+        directions and along the flow (n + 1 directions, one linearisation)."""
+        f_k = field(t_k, y_k, model)
+        d_t = jnp.concatenate([jnp.zeros(n, dtype=t_k.dtype), jnp.ones(1, dtype=t_k.dtype)])
+        d_y = jax.tree.map(lambda d, f: jnp.concatenate([d, f[None]]), dy_k, f_k)
+        d_m = jax.tree.map(lambda d: jnp.concatenate([d, jnp.zeros_like(d[:1])]), dmodel)
+        return _batched_jvp(monitors_and_rates, (t_k, y_k, model), (d_t, d_y, d_m))
+
+    y_max, dy_max = sol.state_at_max
+    k_mon = len(_MAXIMA)
+    at_max_values, at_max_derivs = jax.vmap(at_maximum)(sol.argmax_time, y_max, dy_max)  # (k, 2k), (k, n+1, 2k)
 
     values, derivs = {}, {}
-    def monitor_rate(t, y, m, idx):
-        """d monitor_idx / dt along the flow."""
-        return jax.jvp(lambda tt, yy: model_monitors(tt, yy, m)[idx], (t, y), (jnp.ones_like(t), field(t, y, m)))[1]
-
     for idx, name in enumerate(_MAXIMA):
-        y_k = jax.tree.map(lambda x: x[idx], sol.state_at_max[0])
-        dy_k = jax.tree.map(lambda x: x[idx], sol.state_at_max[1])
-        t_k = sol.argmax_time[idx]
         kind = sol.max_kind[idx]
-        _, d_interior = tangent_map(lambda yy, mm: model_monitors(t_k, yy, mm)[idx], y_k, dy_k)
+        d = at_max_derivs[idx]
+        d_interior = d[:n, idx]
         # The vertex t_k is the interpolant's (parabolic refinement), off the true maximiser
         # t* by dt = -rate / rate_rate; the envelope derivative at t* is d_interior + (d
         # rate / dp) (t* - t_k) to first order (measured: 3e-3 relative on a near-ground
         # maximum of a 3-DOF case without it).
-        rate = monitor_rate(t_k, y_k, model, idx)
-        _, d_rate_k = tangent_map(lambda yy, mm: monitor_rate(t_k, yy, mm, idx), y_k, dy_k)
-        _, rate_rate_k = jax.jvp(lambda tt, yy: monitor_rate(tt, yy, model, idx), (t_k, y_k),
-                                 (jnp.ones_like(t_k), field(t_k, y_k, model)))
-        shift = -rate / jnp.where(rate_rate_k < 0.0, rate_rate_k, -jnp.inf)
-        d_interior = jnp.where(kind == MaxKind.VERTEX, d_interior + d_rate_k * shift, d_interior)
-        _, d_end = tangent_map(lambda yy, mm: model_monitors(t_final, impact_map(yy, mm)[0], mm)[idx], y_k, dy_k)
-        values[name] = sol.maxima[idx]
-        derivs[name] = jnp.where(kind == MaxKind.END, d_end, d_interior)
+        rate, d_rate, rate_rate = at_max_values[idx, k_mon + idx], d[:n, k_mon + idx], d[n, k_mon + idx]
+        shift = -rate / jnp.where(rate_rate < 0.0, rate_rate, -jnp.inf)
+        d_interior = jnp.where(kind == MaxKind.VERTEX, d_interior + d_rate * shift, d_interior)
+        at_end = kind == MaxKind.END
+        values[name] = jnp.where(at_end, impact_values[n_imp + idx], sol.maxima[idx])
+        derivs[name] = jnp.where(at_end, impact_derivs[:, n_imp + idx], d_interior)
 
-    # height at the maximum speed: its time moves with the parameters
-    y_s = jax.tree.map(lambda x: x[0], sol.state_at_max[0])
-    dy_s = jax.tree.map(lambda x: x[0], sol.state_at_max[1])
-    t_s = sol.argmax_time[0]
-
-    def speed_rate(t, y, m):
-        return jax.jvp(lambda tt, yy: model_monitors(tt, yy, m)[0], (t, y), (jnp.ones_like(t), field(t, y, m)))[1]
-
-    _, d_rate = tangent_map(lambda yy, mm: speed_rate(t_s, yy, mm), y_s, dy_s)
-    _, rate_rate = jax.jvp(lambda tt, yy: speed_rate(tt, yy, model), (t_s, y_s), (jnp.ones_like(t_s), field(t_s, y_s, model)))
-    dt_max = -d_rate / jnp.where(rate_rate == 0.0, -1.0, rate_rate)
-    z_s, d_z = tangent_map(height_of, y_s, dy_s)
-    _, z_rate = jax.jvp(lambda yy: height_of(yy, model), (y_s,), (field(t_s, y_s, model),))
+    # height at the maximum speed: its time moves with the parameters,
+    # dt_m/dp = -(d rate/dp) / (d rate/dt)
+    d0 = at_max_derivs[0]
+    speed_rate_rate = d0[n, k_mon]
+    dt_max = -d0[:n, k_mon] / jnp.where(speed_rate_rate == 0.0, -1.0, speed_rate_rate)
+    d_z, z_rate = d0[:n, 2], at_max_values[0, k_mon + 2]
     kind_s = sol.max_kind[0]
-    values["height_at_max_speed"] = sol.at_max[0, 0]
+    values["height_at_max_speed"] = jnp.where(kind_s == MaxKind.END, impact_values[n_imp + 2], sol.at_max[0, 0])
     derivs["height_at_max_speed"] = jnp.where(
         kind_s == MaxKind.END, 0.0, jnp.where(kind_s == MaxKind.START, d_z, d_z + z_rate * dt_max))
 
@@ -372,11 +556,33 @@ def derivative_flags(diagnostics, tie_tolerance: float = 1e-4, grazing_angle_deg
     return flags
 
 
-@lru_cache(maxsize=32)
-def _compiled_forward(group_items, settings, wrt, options):
+def _forward_program(group_items, settings, wrt, options):
     group = dict(group_items)
     fn = lambda p: case_sensitivities(p, group, settings, wrt, **dict(options))  # noqa: E731
-    return jax.jit(jax.vmap(fn))
+    return jax.vmap(fn)
+
+
+#: compiled sensitivity programs by (kind, group, settings, ...) and batch shape
+_PROGRAMS: dict = {}
+
+
+def _program(program, batch, progress):
+    """The compiled program for ``program`` and the batch's shapes (compiled ahead of time
+    once per session, with a message: the 6-DOF forward program takes about a minute)."""
+    specs = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype), batch)
+    key = (program, tuple(sorted((k, v.shape, str(v.dtype)) for k, v in specs.items())))
+    if key not in _PROGRAMS:
+        kind, group_items = program[0], dict(program[1])
+        what = "3-DOF" if int(group_items["dof"]) == 3 else group_items["missile"]
+        fn = _forward_program(*program[1:]) if kind == "forward" else _reverse_program(*program[1:])
+        t0 = time.perf_counter()
+        if progress:
+            print(f"tmjax.sensitivity: compiling the {kind} sensitivity program ({what}, {len(program[3 if kind == 'forward' else 4])} "
+                  f"parameters, {len(jax.tree.leaves(batch)[0])} lanes) ...", file=sys.stderr, flush=True)
+        _PROGRAMS[key] = jax.jit(fn).lower(specs).compile()
+        if progress:
+            print(f"tmjax.sensitivity: compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    return _PROGRAMS[key]
 
 
 def _reverse_fields(wrt):
@@ -384,8 +590,7 @@ def _reverse_fields(wrt):
                                + (["xtc0", "ytc0"] if {"azimuth", "distance"} & set(wrt) else [])))
 
 
-@lru_cache(maxsize=32)
-def _compiled_reverse(group_items, settings, outputs, wrt):
+def _reverse_program(group_items, settings, outputs, wrt):
     group = dict(group_items)
     fields = _reverse_fields(wrt)
 
@@ -414,13 +619,14 @@ def _compiled_reverse(group_items, settings, outputs, wrt):
         return ({k: vals[i] for i, k in enumerate(outputs)},
                 {k: derivs[i] for i, k in enumerate(outputs)}, diagnostics, status, steps)
 
-    return jax.jit(jax.vmap(one))
+    return jax.vmap(one)
 
 
 def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0"), *,
                 settings: SolverSettings | None = None, chunk_size: int = 8, mode: str = "forward",
                 tie_tolerance: float = 1e-4, grazing_angle_deg: float = 1.0,
-                tangent_tolerance: float = 1e-7, impact_time_tolerance: float = 1e-8) -> pd.DataFrame:
+                tangent_tolerance: float | None = 1e-7, impact_time_tolerance: float = 1e-5,
+                progress: bool = True) -> pd.DataFrame:
     """Derivatives of ``outputs`` with respect to ``wrt`` for every case.
 
     Parameters
@@ -437,12 +643,18 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
         derivative is reported as not defined
     grazing_angle_deg : impact angle below which impact derivatives are not reported
     tangent_tolerance : relative (and absolute, in state units per scaled parameter)
-        tolerance on the tangents (forward mode)
-    impact_time_tolerance : [s] the flight ends by a Newton step to z = 0 once the time
-        to impact is below this and the last stretch to z = 0 is integrated in s = sqrt(z)
-        (forward mode; the near-ground inflow ~ sqrt(z) makes the tangents' steps shrink
-        geometrically as z -> 0). Measured effect on the impact derivatives: 5e-8
-        relative at the default, 2e-6 at 1e-6 s
+        tolerance on the tangents (forward mode; None: the tangents ride on the state's
+        steps without error control, CVODES' ``errconS = False``: measured ~1e-3 relative
+        on 6-DOF cases, not recommended)
+    impact_time_tolerance : [s] the adaptive integration ends this long before the impact
+        (a step that would reach the ground is retried to end there) and the last stretch
+        is integrated in s = sqrt(z) by RK4 (forward mode). Measured on the 3-DOF case of
+        tests/test_sensitivity.py that crosses r1 twice, d impact_speed / d r1 against
+        finite differences: 6e-5 relative at 1e-5 s (the default), 7e-4 at 1e-3 s, 2e-3
+        at 1e-2 s (the adaptive steps, error-controlled on the tangents, are the
+        accurate part; 14 more steps at 1e-5 s than at 1e-3 s)
+    progress : print a message while a program compiles and a progress bar over chunks
+        (stderr)
 
     Returns
     -------
@@ -476,14 +688,21 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
     flags = {o: np.zeros(n, dtype=int) for o in outputs}
     status = np.full(n, Status.INVALID)
     steps = np.zeros(n, dtype=int)
-    for group, target, batch, m in padded_batches(frame, chunk_size):
+    chunks = list(padded_batches(frame, chunk_size))
+    bar = None
+    if progress and len(chunks) > 1:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n, desc="sensitivities", unit="case", file=sys.stderr)
+    for group, target, batch, m in chunks:
         key = tuple(sorted(group.items()))
         if mode == "forward":
-            options = (("tangent_tolerance", float(tangent_tolerance)),
+            options = (("tangent_tolerance", None if tangent_tolerance is None else float(tangent_tolerance)),
                        ("impact_time_tolerance", float(impact_time_tolerance)))
-            fn = _compiled_forward(key, settings, wrt, options)
+            program = ("forward", key, settings, wrt, options)
         else:
-            fn = _compiled_reverse(key, settings, outputs, wrt)
+            program = ("reverse", key, settings, outputs, wrt)
+        fn = _program(program, batch, progress)
         vals, ders, diag, st, nsteps = jax.device_get(fn(batch))
         flg = derivative_flags(diag, tie_tolerance, grazing_angle_deg)
         status[target] = np.asarray(st)[:m]
@@ -492,6 +711,10 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
             values[o][target] = np.asarray(vals[o])[:m]
             derivs[o][target] = np.asarray(ders[o])[:m]
             flags[o][target] = np.asarray(flg[o])[:m]
+        if bar is not None:
+            bar.update(m)
+    if bar is not None:
+        bar.close()
     ok = status == Status.OK
     units = dict(OUTPUT_COLUMNS)
     cols = {o: np.where(ok, values[o], np.nan) for o in outputs}

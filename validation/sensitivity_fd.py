@@ -21,6 +21,7 @@ tie / grazing) are counted, not compared.
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,10 +63,13 @@ def main(argv=None):
     a = p.parse_args(argv)
     cases = random_cases(a.n, max(1, a.n // 3), max(1, 2 * a.n // 3))
     rows = []
+    timings = {}
     for dof in (6, 3):
         sub = [c for c in cases if c.get("dof", 6) == dof]
         wrt = WRT if dof == 6 else tuple(w for w in WRT if w not in ("yaw", "pitch", "q0"))
+        t0 = time.perf_counter()
         ad = sensitivity(sub, outputs=SENSITIVITY_OUTPUTS, wrt=wrt)
+        timings[dof] = time.perf_counter() - t0
         fd = finite_differences(sub, outputs=SENSITIVITY_OUTPUTS, wrt=wrt)  # Richardson, 1e-3 / 1e-4
         other = finite_differences(sub, outputs=SENSITIVITY_OUTPUTS, wrt=wrt, relative_step=3e-4)  # 3e-4 / 3e-5
         full = tmjax.cases.normalise_cases(sub)
@@ -85,16 +89,21 @@ def main(argv=None):
     df = pd.DataFrame(rows)
     out = Path(a.output)
     df.to_csv(out / "sensitivity_fd.csv", index=False)
-    compared = df[np.isfinite(df["rel"])]
-    table = compared.groupby(["output", "param"])["rel"].max().unstack("param")
+    compared_all = df[np.isfinite(df["rel"])]
+    # height_at_max_speed has no finite-difference reference at 1e-4 (README "Known
+    # limitations"): listed in the table, not counted in the headline figures
+    compared = compared_all[compared_all["output"] != "height_at_max_speed"]
+    table = compared_all.groupby(["output", "param"])["rel"].max().unstack("param")
     lines = [
         "# Forward sensitivities vs central finite differences",
         "",
         f"`python validation/sensitivity_fd.py --n {a.n}`: {df['case'].groupby(df['dof']).nunique().to_dict()} "
         f"cases by dof; {len(compared)} of {len(df)} (case, output, parameter) pairs compared, "
-        f"{int(df['rel'].isna().sum())} flagged not differentiable (derivative_status).",
+        f"{int(df['rel'].isna().sum())} flagged not differentiable (derivative_status). Sensitivity wall time "
+        f"(compile included): " + ", ".join(f"{d}-DOF {v:.0f} s" for d, v in timings.items()) + ".",
         "",
-        f"Pairs within 1e-4: **{int((compared['rel'] <= 1e-4).sum())} / {len(compared)}**; within "
+        f"Pairs without height_at_max_speed: within 1e-4: **{int((compared['rel'] <= 1e-4).sum())} / {len(compared)}** "
+        f"({(compared['rel'] <= 1e-4).mean():.1%}); within "
         f"max(1e-4, 2 x the reference's uncertainty): "
         f"**{int((compared['rel'] <= np.maximum(1e-4, 2 * compared['uncertainty'])).sum())} / {len(compared)}**; "
         f"worst {compared['rel'].max():.2e}; median {compared['rel'].median():.1e}.",
@@ -103,7 +112,13 @@ def main(argv=None):
         "",
         table.to_markdown(floatfmt=".1e"),
         "",
-        "Pairs above 1e-4:",
+        "Per missile (pairs within 1e-4 / compared): "
+        + ", ".join(f"{k} {int((g['rel'] <= 1e-4).sum())}/{len(g)}" for k, g in compared.groupby(
+            compared["missile"] + np.where(compared["dof"] == 3, " 3-DOF", ""))) + "; accepted steps per case: "
+        + ", ".join(f"{k} {int(v)}" for k, v in df.groupby(df["missile"] + np.where(df["dof"] == 3, "3", "6") + "#"
+                                                            + df["case"].astype(str))["steps"].first().items()) + ".",
+        "",
+        "Pairs above 1e-4 (without height_at_max_speed):",
         "",
         compared[compared["rel"] > 1e-4].sort_values("rel", ascending=False).head(30).to_markdown(index=False, floatfmt=".4g")
         if (compared["rel"] > 1e-4).any() else "(none)",
