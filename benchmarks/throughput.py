@@ -92,18 +92,21 @@ def _child(a):
     if a.child == "compile":
         import jax
 
-        from tmjax.api import _case_outputs, padded_batches
-        from tmjax.cases import normalise_cases
-
         t = time.perf_counter()
         tmjax.simulate(cs, settings=settings, chunk_size=a.child_chunk)
         first = time.perf_counter() - t
         steady, _ = _timed(lambda: tmjax.simulate(cs, settings=settings, chunk_size=a.child_chunk))
-        # the Python side of the first call: tracing and lowering the same program (a fresh jit)
-        group, _, batch, _ = next(padded_batches(normalise_cases(cs), a.child_chunk, width=a.child_chunk))
-        batch = {k: v[: a.child_chunk] for k, v in batch.items()}
+        # the Python side of a cold first call: tracing and lowering the queue program
+        import jax.numpy as jnp
+
+        from tmjax.api import _queue_program, padded_batches, queue_length
+        from tmjax.cases import NUMERIC_FIELDS, normalise_cases
+
+        group = next(padded_batches(normalise_cases(cs), 1, width=1))[0]
+        specs = ({k: jax.ShapeDtypeStruct((queue_length(settings),), jnp.float64) for k in NUMERIC_FIELDS},
+                 jax.ShapeDtypeStruct((), jnp.int32))
         t = time.perf_counter()
-        jax.jit(jax.vmap(lambda p: _case_outputs(p, group, settings))).lower(batch)
+        jax.jit(_queue_program(group, settings)).lower(*specs)
         lower = time.perf_counter() - t
         print(json.dumps(dict(first=first, steady=steady, trace_lower=lower)))
     elif a.child == "memory":
@@ -188,27 +191,34 @@ def bench_missile(missile, a, log):
     log(f"[{missile}] building {len(cs)} initial states")
     params, Y0, t_max = bl.initial_states(cs)
 
-    # ---- tmjax vectorised --------------------------------------------------------------
+    # ---- tmjax vectorised: the queue engine, default threads (one per core) and 1 thread ---
     tm_out = {}
+    res["lane_efficiency"] = {}
     for width in a.widths:
         sw = by_width[width]
         t = time.perf_counter()
-        tmjax.simulate(cs[:width], settings=sw, chunk_size=width)
+        tmjax.simulate(cs[:width], settings=sw)
         res["compile"][f"tmjax first call, width {width} (s)"] = time.perf_counter() - t
         for n in ns:
-            dt, df = _timed(lambda n=n, sw=sw, width=width: tmjax.simulate(cs[:n], settings=sw, chunk_size=width))
+            dt, df = _timed(lambda n=n, sw=sw: tmjax.simulate(cs[:n], settings=sw))
             res["rates"][("tmjax", width, n)] = n / dt
             res["cpu_rates"][("tmjax", width, n)] = n / LAST_CPU[0]
-            log(f"[{missile}] tmjax width {width:4d} N {n:6d}: {n / dt:9.1f} traj/s")
+            res["lane_efficiency"][(width, n)] = df.attrs["lane_efficiency"]
+            log(f"[{missile}] tmjax width {width:4d} N {n:6d}: {n / dt:9.1f} traj/s, "
+                f"lane efficiency {df.attrs['lane_efficiency']:.3f}")
+            if width == a.widths[0]:
+                dt1, _ = _timed(lambda n=n, sw=sw: tmjax.simulate(cs[:n], settings=sw, threads=1))
+                res["rates"][("tmjax-t1", width, n)] = n / dt1
+                log(f"[{missile}] tmjax width {width:4d} N {n:6d}, 1 thread: {n / dt1:9.1f} traj/s")
             if n == n_max:
                 tm_out[width] = df
     w0 = a.widths[0]
     settings = by_width[w0]
     tm_df = tm_out[w0]
-    # the chunk size must not change a bit (the program always has vector_width lanes)
+    # neither the chunk size nor the thread count may change a bit
     other_chunk = 4 * w0 + 3
-    rechunked = tmjax.simulate(cs[:n_max], settings=settings, chunk_size=other_chunk)
-    res["chunk_compare"] = f"chunk {w0} vs {other_chunk} at width {w0}"
+    rechunked = tmjax.simulate(cs[:n_max], settings=settings, chunk_size=other_chunk, threads=1)
+    res["chunk_compare"] = f"chunk {other_chunk} on 1 thread vs the default on {tmjax.api.default_threads()}"
     res["chunk_identical"] = bool(all(np.array_equal(tm_df[k].to_numpy(), rechunked[k].to_numpy(), equal_nan=True)
                                       for k in tmjax.OUTPUT_COLUMNS if k != "status"))
     if len(a.widths) > 1:
@@ -284,11 +294,6 @@ def bench_missile(missile, a, log):
         "SciPy RK45": (min(n_acc, ns_sp), {k: [s[k] for s in sp] for k in OUTPUTS}, np.array([s["steps"] for s in sp])),
         "numba Tsit5": (min(n_acc, n_max), {k: nb_out[:, col(k)] for k in OUTPUTS}, nb_out[:, col("steps")]),
     }
-    st = tm_df["steps"].to_numpy()
-    c0 = a.widths[0]
-    if len(st) >= c0:
-        chunk_max = st[: len(st) // c0 * c0].reshape(-1, c0).max(axis=1)
-        res["lane_efficiency"] = float(st[: len(st) // c0 * c0].mean() / chunk_max.mean())
     for name, (n, vals, steps) in contenders.items():
         res["contenders"][name] = dict(cases=n, **_rel_errors(vals, ref, n), steps_mean=float(np.mean(steps)),
                                        steps_max=int(np.max(steps)), steps_cases=len(steps))
@@ -382,7 +387,7 @@ def report(results, cm, a, machine):
         sp = r[("scipy", None, None)]
         one = r[("tmjax-1", None, None)]
         lines += [f"## {ms}: trajectories per second", ""]
-        hdr = ["N"] + [f"tmjax width {c}" for c in a.widths] + [
+        hdr = ["N"] + [f"tmjax width {c}" for c in a.widths] + [f"tmjax width {a.widths[0]}, 1 thread",
             "tmjax best", f"SciPy RK45 (on min(N, {a.scipy_n}))", "numba 1 thread", f"numba {a.threads} threads",
             f"tmjax one at a time (on {min(a.single_n, max(res['ns']))})",
             "tmjax/SciPy", "tmjax/numba-1", f"tmjax/numba-{a.threads}", "tmjax vec/one-at-a-time"]
@@ -391,7 +396,8 @@ def report(results, cm, a, machine):
             tm = [r[("tmjax", c, n)] for c in a.widths]
             best = max(tm)
             n1, npar = r[("numba-1", None, n)], r[("numba-p", None, n)]
-            vals = [n, *tm, best, sp, n1, npar, one, best / sp, best / n1, best / npar, best / one]
+            vals = [n, *tm, r[("tmjax-t1", a.widths[0], n)], best, sp, n1, npar, one, best / sp, best / n1,
+                    best / npar, best / one]
             lines.append("| " + " | ".join(_fmt(v) for v in vals) + " |")
             for name, v in zip(hdr[1:], vals[1:], strict=True):
                 rows.append(dict(section="throughput", missile=ms, contender=name, n=n, metric="traj/s" if "/" not in name else "ratio", value=v))
@@ -420,8 +426,14 @@ def report(results, cm, a, machine):
             f"(another width is another compiled program); one at a time vs "
             f"vectorised, max relative difference of max_speed: {_fmt(res.get('single_max_rel_diff'))}; numba prange results "
             f"identical to 1 thread: {res.get('numba_parallel_identical', '-')}. Cases not ending in an impact: {res['not_ok']}. "
-            f"Lane efficiency of the vectorised loop (mean accepted steps / mean over batches of {a.widths[0]} of the "
-            f"largest; a vmapped while loop runs until its slowest case ends): {_fmt(res.get('lane_efficiency'))}.",
+            f"tmjax runs the queue engine (lanes refilled as trajectories end) on one thread per core; "
+            f"'1 thread' is the same program on one thread.",
+            "",
+            f"### {ms}: lane efficiency (attempted steps / (lanes x loop iterations))",
+            "",
+            "| N | " + " | ".join(f"width {c}" for c in a.widths) + " |",
+            "|---|" + "---|" * len(a.widths),
+            *[f"| {n} | " + " | ".join(_fmt(res['lane_efficiency'][(c, n)]) for c in a.widths) + " |" for n in res["ns"]],
             "",
             f"### {ms}: accuracy against tmjax at rtol = atol = 1e-12 (relative errors), accepted steps",
             "",
@@ -475,39 +487,39 @@ def report(results, cm, a, machine):
 
 
 def targets(results, cm, a, rows):
-    """The targets of issue 6, each with the measured number and met / not met."""
-    lines = ["", "## Targets (issue 6)", "", "| target | measured | met |", "|---|---|---|"]
+    """The targets of the throughput issue (solver core and lane refill), measured here."""
+    lines = ["", f"## Targets (rtol {a.rtol:g})", "", "| target | measured | met |", "|---|---|---|"]
 
-    def add(name, value, ok, text):
+    def add(name, value, ok, text, missile="pipe12"):
         lines.append(f"| {name} | {text} | {'yes' if ok else 'no'} |")
-        rows.append(dict(section="targets", missile="pipe12", contender=name, n="", metric="value", value=value))
+        rows.append(dict(section="targets", missile=missile, contender=name, n="", metric="value", value=value))
 
-    res = results[0]
-    r = res["rates"]
-    n_t = 4096 if 4096 in res["ns"] else max(res["ns"])
-    best = max(r[("tmjax", c, n_t)] for c in a.widths)
-    sp, n1, npar = r[("scipy", None, None)], r[("numba-1", None, n_t)], r[("numba-p", None, n_t)]
-    cr = res["cpu_rates"]
-    cbest = max(cr[("tmjax", c, n_t)] for c in a.widths)
-    csp, cn1 = cr[("scipy", None, None)], cr[("numba-1", None, n_t)]
-    add(f"tmjax >= 500x SciPy RK45 loop (N = {n_t}; met on CPU time)", cbest / csp, cbest / csp >= 500,
-        f"CPU time {cbest / csp:.0f}x ({cbest:.0f} vs {csp:.1f} traj/cpu-s); wall {best / sp:.0f}x ({best:.0f} vs {sp:.1f} traj/s)")
-    add(f"tmjax >= 0.5x numba, 1 thread (N = {n_t}; met on CPU time)", cbest / cn1, cbest / cn1 >= 0.5,
-        f"CPU time {cbest / cn1:.2f}x ({cbest:.0f} vs {cn1:.0f} traj/cpu-s); wall {best / n1:.2f}x ({best:.0f} vs {n1:.0f} traj/s)")
-    add(f"tmjax >= 0.5x numba, {a.threads} threads (N = {n_t}; wall)", best / npar, best / npar >= 0.5,
-        f"{best / npar:.2f}x ({best:.0f} vs {npar:.0f} traj/s)")
+    for res in results:
+        ms, r = res["missile"], res["rates"]
+        n_t = 4096 if 4096 in res["ns"] else max(res["ns"])
+        best = max(r[("tmjax", c, n_t)] for c in a.widths)
+        n1, npar, sp = r[("numba-1", None, n_t)], r[("numba-p", None, n_t)], r[("scipy", None, None)]
+        add(f"{ms}: tmjax >= 1.0x numba on {a.threads} threads (N = {n_t}, wall)", best / npar, best / npar >= 1.0,
+            f"{best / npar:.2f}x ({best:.0f} vs {npar:.0f} traj/s); vs numba 1 thread {best / n1:.2f}x; "
+            f"vs SciPy {best / sp:.0f}x", ms)
+        effs = {(c, n): v for (c, n), v in res["lane_efficiency"].items() if n >= 4 * c}
+        if effs:
+            worst = min(effs, key=effs.get)
+            add(f"{ms}: lane efficiency >= 0.95 at every N >= 4 x width", effs[worst], effs[worst] >= 0.95,
+                f"lowest {effs[worst]:.3f} (width {worst[0]}, N {worst[1]}); "
+                + ", ".join(f"w{c}/N{n} {v:.3f}" for (c, n), v in sorted(effs.items())), ms)
     if cm:
         cold = cm["cold"]["first"] - cm["cold"]["steady"]
         warm = cm["warm"]["first"] - cm["warm"]["steady"]
-        add("cold compile <= 15 s", cold, cold <= 15, f"{cold:.1f} s")
-        add("warm compile (persistent cache) <= 3 s", warm, warm <= 3, f"{warm:.1f} s")
+        add("cold start (first call, empty cache) <= 15 s", cold, cold <= 15, f"{cold:.1f} s")
+        add("warm start (stored program + persistent cache) <= 3 s", warm, warm <= 3, f"{warm:.1f} s")
         mem = cm["memory"]
-        big = [n for n in sorted(mem) if n >= 4 * a.widths[0]]
+        big = sorted(mem)
         if len(big) >= 2:
             growth = mem[big[-1]]["peak_mb"] - mem[big[0]]["peak_mb"]
-            add(f"peak memory flat in N beyond one chunk (N {big[0]} -> {big[-1]})", growth, growth <= 50,
+            add(f"peak memory flat in N (N {big[0]} -> {big[-1]})", growth, growth <= 50,
                 f"{mem[big[0]]['peak_mb']:.0f} -> {mem[big[-1]]['peak_mb']:.0f} MB ({growth:+.0f} MB)")
-    acc = res["contenders"]
+    acc = results[0]["contenders"]
     errs = {k: v.get("max_speed_median") for k, v in acc.items() if "reference" not in k}
     lines += ["", "Accuracy at the benchmark tolerance (median relative error of max_speed against the reference): "
               + ", ".join(f"{k} {_fmt(v)}" for k, v in errs.items()) + ".", ""]
@@ -518,7 +530,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=lambda s: [int(x) for x in s.split(",")], default=[1, 64, 1024, 4096, 16384])
     p.add_argument("--car-max-n", type=int, default=4096, help="largest N for the car (0: skip the car)")
-    p.add_argument("--widths", type=lambda s: [int(x) for x in s.split(",")], default=[64, 256],
+    p.add_argument("--widths", type=lambda s: [int(x) for x in s.split(",")], default=[64, 128],
                    help="SolverSettings.vector_width values (the first is the one the ratios use)")
     p.add_argument("--rtol", type=float, default=1e-6)
     p.add_argument("--atol", type=float, default=None, help="default: rtol")
@@ -540,7 +552,7 @@ def main(argv=None):
         return 0
     a.atol = a.rtol if a.atol is None else a.atol
     if a.smoke:
-        a.n, a.widths, a.scipy_n, a.single_n, a.acc_n, a.cross_n = [1, 8], [4], 2, 2, 4, 1
+        a.n, a.widths, a.scipy_n, a.single_n, a.acc_n, a.cross_n = [1, 16], [8], 2, 2, 4, 1
         a.car_max_n = 0  # the car runs the same code; skipped to keep CI under 2 minutes
     t0 = time.perf_counter()
 

@@ -69,7 +69,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap"):
 
     from tmjax.api import OUTPUT_COLUMNS, _case_outputs, padded_batches
     from tmjax.cases import normalise_cases
-    from tmjax.solve import STATUS_NAMES, SolverSettings, Status
+    from tmjax.solver.settings import STATUS_NAMES, SolverSettings, Status
 
     devices = jax.devices()[:ndev]
     if len(devices) != ndev:

@@ -14,7 +14,7 @@ from .api import OUTPUT_COLUMNS, simulate, trajectory  # noqa: E402
 from .cases import CaseError  # noqa: E402
 from .equivalent import equivalent_flight_parameter, three_dof_rerun  # noqa: E402
 from .sensitivity import sensitivity  # noqa: E402
-from .solve import SolverSettings  # noqa: E402
+from .solver.settings import SolverSettings  # noqa: E402
 from .wind_field import Tornado, wind_velocity  # noqa: E402
 from .worst_case import grid_search, worst_case  # noqa: E402
 

@@ -359,13 +359,17 @@ def trajectory(case, ts=None, *, settings: SolverSettings | None = None, n: int 
     Parameters
     ----------
     case : dict or one-row DataFrame (as for :func:`simulate`)
-    ts : array of times [s]; default ``n`` points from 0 to the impact time.
+    ts : array of times [s]; default ``n`` points from 0 to the impact, the last row being
+        the impact state itself (this program's own impact: it agrees with
+        :func:`simulate`'s to the integration tolerance). Times after the impact are NaN rows.
 
     Returns
     -------
     DataFrame with columns t, x, y, z (reference point, m), u, v, w (m/s), speed,
     yaw, pitch, roll (deg; 6-DOF), p, q, r (rad/s), wind_x/y/z, rel_x/y/z (air relative to
-    the body, inertial, m/s), alpha, phi (deg), CD, CS, CL, Croll, Cm, Cn (model axes).
+    the body, inertial, m/s), angle_of_attack, wind_roll_angle (deg: the relative wind's
+    attitude alpha, phi of Section II-B-2), CD, CS, CL, Croll, Cm, Cn (model axes).
+    ``attrs["units"]`` gives every column's unit, ``attrs["status"]`` the trajectory status.
     """
     settings = settings or SolverSettings()
     frame = normalise_cases(case)
@@ -376,6 +380,7 @@ def trajectory(case, ts=None, *, settings: SolverSettings | None = None, n: int 
     group["dof"] = int(group["dof"])
     group["default_mass"] = bool(np.isnan(row["mass"]))
     params = {k: jnp.asarray(float(row[k])) for k in NUMERIC_FIELDS}
+    end_at_impact = ts is None
     if ts is None:
         t_end = float(
             simulate(frame, settings=settings, chunk_size=1)["impact_time"].fillna(row["t_max"]).iloc[0]
@@ -390,6 +395,10 @@ def trajectory(case, ts=None, *, settings: SolverSettings | None = None, n: int 
 
     model, sol = run(params)
     states = sol.saved
+    if end_at_impact and int(sol.status) == Status.OK:
+        # the last row is this program's impact (the saved times end at simulate's)
+        ts = ts.at[-1].set(sol.t_final)
+        states = jax.tree.map(lambda buf, y: buf.at[-1].set(y), states, sol.y_final)
     valid = np.isfinite(np.asarray(jax.tree.leaves(states)[0])[:, 0])
     out = {"t": np.asarray(ts)}
 
@@ -430,10 +439,21 @@ def trajectory(case, ts=None, *, settings: SolverSettings | None = None, n: int 
             out[c] = rec["euler"][:, i]
         for i, c in enumerate("pqr"):
             out[c] = rec["omega"][:, i]
-        out["alpha"] = rec["alpha"]
-        out["phi"] = rec["phi"]
+        out["angle_of_attack"] = rec["alpha"]
+        out["wind_roll_angle"] = rec["phi"]
         for i, c in enumerate(("CD", "CS", "CL", "Croll", "Cm", "Cn")):
             out[c] = rec["coefficients"][:, i]
     df = pd.DataFrame(out)
     df.attrs["status"] = STATUS_NAMES[int(sol.status)]
+    df.attrs["units"] = {c: _TRAJECTORY_UNITS[c] for c in df.columns}
     return df
+
+
+#: units of :func:`trajectory`'s columns
+_TRAJECTORY_UNITS = {
+    "t": "s", "x": "m", "y": "m", "z": "m", "u": "m/s", "v": "m/s", "w": "m/s", "speed": "m/s",
+    "yaw": "deg", "pitch": "deg", "roll": "deg", "p": "rad/s", "q": "rad/s", "r": "rad/s",
+    **{f"{kind}_{c}": "m/s" for kind in ("wind", "rel") for c in "xyz"},
+    "angle_of_attack": "deg", "wind_roll_angle": "deg",
+    **{c: "-" for c in ("CD", "CS", "CL", "Croll", "Cm", "Cn")},
+}

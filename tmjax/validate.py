@@ -38,7 +38,7 @@ import pandas as pd
 
 from .api import simulate
 from .cases import FIELD_BY_NAME
-from .solve import SolverSettings
+from .solver.settings import SolverSettings
 from .units import FOOT, to_si
 
 __all__ = ["load_report_table", "report_cases", "run_validation", "summarise", "write_validation",
