@@ -18,7 +18,6 @@ touches another lane: lanes interact only through the case indices.
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -61,10 +60,9 @@ def solve_queue(init, step, params, n_valid, *, width: int):
     one = _take(params, 0)
     proto = jax.eval_shape(init, one)
     records = jax.tree.map(lambda sd: jnp.zeros((queue,) + sd.shape, sd.dtype), proto)
-    # placeholder lanes: a real case's state, marked empty (case index = queue) and frozen
-    blank = init(one)
-    lanes = jax.tree.map(lambda x: jnp.broadcast_to(x, (width,) + jnp.shape(x)), blank)
-    lanes = _set_status(lanes, jnp.zeros(width, dtype=jnp.result_type(blank.status)))
+    # empty lanes: zeros, marked empty (case index = queue) and frozen (status not RUNNING;
+    # their steps compute on zeros and are discarded)
+    lanes = jax.tree.map(lambda sd: jnp.zeros((width,) + sd.shape, sd.dtype), proto)
     lane_params = jax.tree.map(lambda x: jnp.broadcast_to(x, (width,) + jnp.shape(x)), one)
     lane_case = jnp.full(width, queue)
     n_valid = jnp.asarray(n_valid).astype(jnp.result_type(int))
@@ -84,7 +82,7 @@ def solve_queue(init, step, params, n_valid, *, width: int):
         load = used & (new_case < n_valid)
         new_params = _take(params, jnp.clip(new_case, 0, queue - 1))
         fresh = jax.vmap(init)(new_params)
-        lanes = _put(lanes, slots, _select(load, fresh, _set_status(served, jnp.where(used, served.status, 0))))
+        lanes = _put(lanes, slots, _select(load, fresh, served))  # served, not reloaded: empty
         lane_params = _put(lane_params, slots, _select(load, new_params, _take(lane_params, jnp.minimum(slots, width - 1))))
         lane_case = lane_case.at[slots].set(jnp.where(load, new_case, queue), mode="drop")
         return lanes, lane_params, lane_case, next_case + jnp.sum(load), records
@@ -106,10 +104,6 @@ def solve_queue(init, step, params, n_valid, *, width: int):
     carry = (lanes, lane_params, lane_case, jnp.asarray(0), records)
     carry, iterations = jax.lax.while_loop(busy, body, (carry, jnp.asarray(0)))
     return carry[4], iterations
-
-
-def _set_status(states, status):
-    return eqx.tree_at(lambda s: s.status, states, status)
 
 
 def block_map(fn, tree, block: int, n_valid=None):
