@@ -12,19 +12,24 @@ derivatives those of the continuous solution, not of one discretisation of it:
 
 1. **Error control on the tangents.** The step-size controller's norm is the largest of
    the RMS error of the state and of each tangent, so a step is accepted only when the
-   sensitivities are as accurate as the state. (Differentiating through an adaptive
-   solver whose steps are chosen for the state alone leaves O(h) errors wherever the
-   Jacobian is rough: the piecewise-linear coefficient tables, the near-ground profiles
-   with their infinite slope at z = 0. Measured on the 12-in pipe: up to 1e-2 relative
-   at rtol 1e-10 that way, against < 1e-4 here.)
+   sensitivities are as accurate as the state. (Tangents that ride on steps chosen for
+   the state alone, CVODES' ``errconS = False``, ``tangent_tolerance=None``, carry O(h)
+   errors wherever the Jacobian is rough: the piecewise-linear coefficient tables, the
+   near-ground profiles with their infinite slope at z = 0. Measured on 3 random 12-in
+   pipes at rtol 1e-10: median 8e-4 relative, 21 % of the pairs within 1e-4, and 47 %
+   at best when accepted steps were also cut to end within 1e-7 s past every table kink;
+   with tangents controlled to 1e-7, 97.5 %.) The coefficient tables' kinks are not
+   stopped at: the steps land just past them (:class:`KinkLandingController`), and the
+   tangents' error control does the rest.
 2. **Jumps across the wind field's discontinuities.** w jumps on the cylinders r = r1 and
    r = r0 about the moving centre (:func:`tmjax.wind_field.discontinuity_distances`). The
    integrator stops on each crossing and applies the jump of the tangents,
    S+ = S- + (f+ - f-) (dg/dp_i)/(dg/dt) with g the signed distance to the surface; without
    it every crossing would drop a term of the size of the jump in f.
 3. **Events and maxima by the implicit-function theorem.** Impact outputs are evaluated
-   through the impact map y -> y + f tau, tau = -z/(dz/dt), whose derivative carries
-   dt*/dp = -(dz/dp)/(dz/dt). A smooth interior maximum is differentiated with its time
+   through the impact map from a state just above the ground to z = 0 (RK4 in
+   s = sqrt(z), or a Newton step y -> y + f tau, tau = -z/(dz/dt)), whose derivative
+   carries dt*/dp = -(dz/dp)/(dz/dt). A smooth interior maximum is differentiated with its time
    held fixed (envelope theorem); a maximum at impact through the impact map; the height
    at the maximum speed adds (dz/dt) dt_m/dp with dt_m/dp = -(d rate/dp)/(d rate/dt).
 
@@ -32,6 +37,16 @@ Where an output is not differentiable the derivative is NaN and ``derivative_sta
 says why: a maximum at a corner of its time history (``corner``), two separate peaks
 within ``tie_tolerance`` of each other (``tie``: the maximum can switch peak), or an
 impact at less than ``grazing_angle`` to the ground (``grazing``: dt*/dp ~ 1/sin).
+
+**Cost** (``benchmarks/gradient_cost.py``). The tangents ride in the state (y, dy) of one
+integration, and every stage's Jacobian-vector products are one linearisation with the n
+directions batched (``vmap`` of ``jvp`` over unbatched primals: the primal part is not
+repeated per direction). :class:`_TangentStepper` runs the events mode of the solver
+core on the primal's interpolant: the samples, the ground and switch bisections and the
+maxima's refinement see y only (13 numbers, not 13 (n + 1)); the full interpolant is
+evaluated only where a state is kept (a cut, the maxima); the bisections and the state
+reset run only in steps that need them. Post-processing traces the vector field once
+per kind (impact map, maxima): compile time and memory follow the program's size.
 
 ``mode="reverse"`` instead differentiates the discrete solver by ``jax.jacrev`` through
 the checkpointed loop: its cost scales with the number of outputs rather than
@@ -54,6 +69,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from ._compile_cache import compiled_program
 from .api import OUTPUT_COLUMNS, _case_outputs, _monitors, build_model, padded_batches
 from .cases import NUMERIC_FIELDS, normalise_cases
 from .solver.controller import pid_controller
@@ -567,8 +583,9 @@ _PROGRAMS: dict = {}
 
 
 def _program(program, batch, progress):
-    """The compiled program for ``program`` and the batch's shapes (compiled ahead of time
-    once per session, with a message: the 6-DOF forward program takes about a minute)."""
+    """The compiled program for ``program`` and the batch's shapes, compiled ahead of time
+    once per session with a message (cold, the 6-DOF forward program takes about a
+    minute on the 2-core machine; warm, it is read back from the stored program)."""
     specs = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype), batch)
     key = (program, tuple(sorted((k, v.shape, str(v.dtype)) for k, v in specs.items())))
     if key not in _PROGRAMS:
@@ -577,11 +594,14 @@ def _program(program, batch, progress):
         fn = _forward_program(*program[1:]) if kind == "forward" else _reverse_program(*program[1:])
         t0 = time.perf_counter()
         if progress:
-            print(f"tmjax.sensitivity: compiling the {kind} sensitivity program ({what}, {len(program[3 if kind == 'forward' else 4])} "
-                  f"parameters, {len(jax.tree.leaves(batch)[0])} lanes) ...", file=sys.stderr, flush=True)
-        _PROGRAMS[key] = jax.jit(fn).lower(specs).compile()
+            print(f"tmjax.sensitivity: preparing the {kind} sensitivity program ({what}, "
+                  f"{len(program[3 if kind == 'forward' else 4])} parameters, {len(jax.tree.leaves(batch)[0])} lanes; "
+                  "compiled once, then read from the on-disk cache) ...", file=sys.stderr, flush=True)
+        # through the stored program where the persistent cache is on (a warm start skips
+        # tracing and XLA's compile: tmjax._compile_cache)
+        _PROGRAMS[key] = compiled_program(f"sensitivity-{kind}", key, fn, specs)
         if progress:
-            print(f"tmjax.sensitivity: compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+            print(f"tmjax.sensitivity: ready in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     return _PROGRAMS[key]
 
 
