@@ -11,7 +11,8 @@ from tmjax.aerodynamics import CylinderAero
 from tmjax.dynamics import Environment, PointMassState, SixDof, ThreeDof
 from tmjax.missiles import Body, make_body
 from tmjax.rigid_body import quaternion_from_euler
-from tmjax.solve import SolverSettings, Status, integrate
+from tmjax.solver.integrate import integrate
+from tmjax.solver.settings import SolverSettings, Status
 from tmjax.units import FOOT, MPH
 from tmjax.wind_field import Tornado
 

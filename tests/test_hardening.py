@@ -23,7 +23,7 @@ from tmjax.cases import (
     updraft_ratio,
 )
 from tmjax.cli import main
-from tmjax.solve import SolverSettings
+from tmjax.solver.settings import SolverSettings
 from tmjax.sweep import SpecError, expand_spec, load_spec
 from tmjax.units import FOOT, MILE, MPH, MAX_QUANTITY_LENGTH, UnitError, to_si
 

@@ -30,7 +30,7 @@ from hypothesis import strategies as st
 
 from tmjax.cases import FIELD_BY_NAME, FIELDS, CaseError, in_range, normalise_cases
 from tmjax.cli import _check_sweep_flags, _histories, build_parser
-from tmjax.solve import SolverSettings
+from tmjax.solver.settings import SolverSettings
 from tmjax.sweep import SpecError, load_spec, output_path, plan_spec
 from tmjax.units import FOOT, MPH, to_si
 

@@ -53,17 +53,23 @@ JOURNAL = "parts.jsonl"
 FORMAT = "tmjax-sweep-parts/1"
 #: Largest chunk size accepted (cases per part).
 MAX_CHUNK_SIZE = 1_000_000
+#: cases per committed chunk: 16 vector widths of the default 64 lanes, so that refilled
+#: lanes stay busy but for the chunk's tail (lane efficiency ~0.95, docs/solver.md)
+DEFAULT_CHUNK_SIZE = 1024
 
 
 class SweepError(ValueError):
     """A sweep cannot run or resume as asked (the message says why and what to do)."""
 
 
-def _simulate_chunk(cases, settings_kwargs, chunk_size):
+def _simulate_chunk(cases, settings_kwargs, chunk_size, threads=1):
+    """One chunk through :func:`tmjax.simulate`. Worker processes and Dask tasks run it on
+    one thread (the processes are the parallelism); in-process, on one thread per core."""
     from .api import simulate
-    from .solve import SolverSettings
+    from .solver.settings import SolverSettings
 
-    return simulate(cases, settings=SolverSettings(**settings_kwargs), chunk_size=chunk_size)
+    return simulate(cases, settings=SolverSettings(**settings_kwargs), chunk_size=chunk_size,
+                    threads=threads)
 
 
 def _exit_with_parent(parent_pid: int, interval: float = 1.0) -> None:
@@ -195,7 +201,7 @@ def write_histories(cases, indices, out: Path, *, settings_kwargs=None, n: int =
     ``cases``: a list of case dicts or a :class:`tmjax.sweep.CaseSpace`.
     """
     from .api import trajectory
-    from .solve import SolverSettings
+    from .solver.settings import SolverSettings
 
     settings = SolverSettings(**(settings_kwargs or {}))
     frames = []
@@ -216,7 +222,7 @@ def _effective_settings(settings_kwargs: dict) -> dict:
     so a file says which controller and vector width produced it even if defaults change."""
     import dataclasses
 
-    from .solve import SolverSettings
+    from .solver.settings import SolverSettings
 
     settings = SolverSettings(**settings_kwargs)
     return {f.name: getattr(settings, f.name) for f in dataclasses.fields(SolverSettings)}
@@ -334,7 +340,7 @@ def _clean(parts_dir: Path) -> None:
                 p.unlink()
 
 
-def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=64, workers=None,
+def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=DEFAULT_CHUNK_SIZE, workers=None,
               resume=False, scheduler=None, metadata=None, progress=True, fmt="parquet",
               overwrite=False, limits=None, collect=True, spec_sha256=None, cases_sha256=None,
               scheduler_timeout: float = 10.0):
@@ -481,7 +487,7 @@ def _run_chunks(space, todo, chunks, done, settings_kwargs, chunk_size, workers,
             futures[fut] = s
             return fut
 
-        stream = dask_completed([submit(s) for s, _ in zip(pending, range(window))])
+        stream = dask_completed([submit(s) for s, _ in zip(pending, range(window), strict=False)])
         for fut in stream:
             done(futures.pop(fut), fut.result())
             nxt = next(pending, None)
@@ -501,7 +507,7 @@ def _run_chunks(space, todo, chunks, done, settings_kwargs, chunk_size, workers,
                 futures[pool.submit(_simulate_chunk, space.frame(s, chunks[s]), settings_kwargs,
                                     chunk_size)] = s
 
-            for s, _ in zip(pending, range(2 * workers)):
+            for s, _ in zip(pending, range(2 * workers), strict=False):
                 submit(s)
             while futures:
                 finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
@@ -512,7 +518,8 @@ def _run_chunks(space, todo, chunks, done, settings_kwargs, chunk_size, workers,
                         submit(nxt)
     else:
         for s in todo:
-            done(s, _simulate_chunk(space.frame(s, chunks[s]), settings_kwargs, chunk_size))
+            done(s, _simulate_chunk(space.frame(s, chunks[s]), settings_kwargs, chunk_size,
+                                    threads=None))
 
 
 def _assemble(out: Path, parts_dir: Path, parts: dict, n: int, meta: dict, fmt: str) -> dict:

@@ -11,6 +11,7 @@ import re
 import sys
 from pathlib import Path
 
+from .batch import DEFAULT_CHUNK_SIZE
 
 _SCHEDULER = re.compile(r"(tcp|tls|inproc|ucx|ws|wss)://[A-Za-z0-9_.\-\[\]:%]{1,253}")
 #: Most case indices --histories accepts (each is one time history computed and stored).
@@ -238,9 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="output file (default out/<spec>.parquet)")
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: one per core, at most one per chunk; "
-                        "measured 1.58x faster than one process on 2 cores, benchmarks/workers.py)")
-    p.add_argument("--chunk-size", type=int, default=64, help="cases per committed chunk (default 64; the unit of --resume and progress: "
-                   "results do not depend on it; a multiple of [solver] vector_width avoids padding)")
+                        "benchmarks/workers.py measures the speed-up; README, Performance)")
+    p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE,
+                   help=f"cases per committed chunk (default {DEFAULT_CHUNK_SIZE}; the unit of --resume and "
+                        "progress; results do not depend on it; larger chunks keep more lanes busy)")
     p.add_argument("--resume", action="store_true", help="keep finished chunks of an interrupted run")
     p.add_argument("--scheduler", help="dask.distributed scheduler address (e.g. tcp://host:8786)")
     p.add_argument("--csv", action="store_true", help="write CSV (+ .meta.json) instead of Parquet")

@@ -188,7 +188,7 @@ def spec_hash(path) -> str:
 
 def _check_solver(solver: dict) -> None:
     """[solver]: keys are :class:`tmjax.solve.SolverSettings` fields; values it accepts."""
-    from .solve import SolverSettings
+    from .solver.settings import SolverSettings
 
     valid = sorted(f.name for f in dataclasses.fields(SolverSettings))
     for key in solver:
