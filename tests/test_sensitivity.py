@@ -182,3 +182,26 @@ def test_bad_parameter_name():
         sensitivity([dict(missile="pipe12")], outputs=("steps",))
     with pytest.raises(ValueError, match="mode"):
         sensitivity([dict(missile="pipe12")], mode="sideways")
+
+
+def test_gated_bisection_equals_the_fixed_count_one_where_it_runs():
+    """The sensitivity stepper's bisections run only in steps that need them (a while loop
+    under vmap) and give the same bracket as tmjax.solver.events.bisect where they do."""
+    import jax
+
+    from tmjax.sensitivity import _gated_bisect, _maybe
+    from tmjax.solver.events import bisect
+
+    roots = jnp.array([0.3, 1.7, 2.2])
+    needed = jnp.array([True, False, True])
+
+    def gated(root, need):
+        return _gated_bisect(need, lambda t: t < root, 0.0, 3.0)
+
+    lo, hi = jax.vmap(gated)(roots, needed)
+    ref_lo, ref_hi = jax.vmap(lambda r: bisect(lambda t: t < r, 0.0, 3.0))(roots)
+    assert np.array_equal(np.asarray(lo)[needed], np.asarray(ref_lo)[needed])
+    assert np.array_equal(np.asarray(hi)[needed], np.asarray(ref_hi)[needed])
+    assert float(lo[1]) == 0.0 and float(hi[1]) == 3.0  # not needed: the bracket untouched
+    out = jax.vmap(lambda p, x: _maybe(p, lambda v: 2.0 * v, x))(needed, roots)
+    assert np.array_equal(np.asarray(out), np.where(np.asarray(needed), 2.0 * np.asarray(roots), np.asarray(roots)))

@@ -61,6 +61,7 @@ import dataclasses
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import diffrax
 import equinox as eqx
@@ -70,9 +71,16 @@ import numpy as np
 import pandas as pd
 
 from ._compile_cache import compiled_program
-from .api import OUTPUT_COLUMNS, _case_outputs, _monitors, build_model, padded_batches
+from .api import (
+    OUTPUT_COLUMNS,
+    _case_outputs,
+    _monitors,
+    build_model,
+    default_threads,
+    padded_batches,
+)
 from .cases import NUMERIC_FIELDS, normalise_cases
-from .solver.controller import pid_controller
+from .solver.controller import KINK_NOISE, pid_controller
 from .solver.events import BISECTION_STEPS, first_bracket
 from .solver.integrate import run_loop
 from .solver.maxima import PeakRecords, RunningMaxima, refine_step
@@ -202,6 +210,10 @@ def _maybe(pred, fn, x):
     return jax.lax.while_loop(lambda c: c[0], body, (pred, x))[1]
 
 
+#: [s] a step across a table kink is retried to end this long before it, and the state then
+#: hops across it (module docstring, "Cost")
+_KINK_GAP = 1e-8
+
 #: a step that ends above the ground with an estimated time to impact below this many
 #: ``impact_time_tolerance`` is the last adaptive step
 _NEAR = 1.5
@@ -227,6 +239,7 @@ class _TangentStepper(Stepper):
     """
 
     primal_field: Callable | None = None
+    primal_kinks: Callable | None = None  # (t, y) -> kink distances, for the kink hop
     time_to_ground: object = None  # impact_time_tolerance (may be traced) [s]
 
     def init(self, y0, t_max) -> LoopState:
@@ -298,9 +311,38 @@ class _TangentStepper(Stepper):
         near = near & ~cross
         t_land = t_root - tol
         retry = ground & (t_land > t + 0.25 * tol)
+        hop = jnp.asarray(False)
+        kink_state = isinstance(s.controller_state, tuple) and len(s.controller_state) == 4
+        if self.primal_kinks is not None and kink_state:
+            # A step across a kink of the vector field (a table node: df/dy jumps) carries an
+            # O(h) error of the tangents whatever the kink's place in the step (Tsit5's
+            # weights at c = 1 are large): the step is retried to end _KINK_GAP before the
+            # kink, and from there the state hops across it (an Euler step of at most
+            # 4 _KINK_GAP) and the solver restarts on the far side.
+            g_start, j_start = s.controller_state[1], s.controller_state[2]
+            g_end = jax.lax.stop_gradient(self.primal_kinks(t1, y1[0]))
+            moving = jnp.abs(g_end - g_start) > KINK_NOISE
+            if j_start is not None:
+                j_end = jax.lax.stop_gradient(self.jumps(t1, y1))
+                moving = moving & jnp.all((j_start != 0.0) & ((j_start > 0.0) == (j_end > 0.0)))
+            across = finite & moving & ((g_start > 0.0) != (g_end > 0.0))
+            estimate = jnp.where(across, g_start / jnp.where(across, g_start - g_end, 1.0), jnp.inf)
+            jk = jnp.argmin(estimate)
+            straddle = jnp.any(across)
+            side_k = g_start[jk] > 0.0
+            _, k_hi = _gated_bisect(
+                straddle, lambda tt: (self.primal_kinks(tt, primal.evaluate(tt))[jk] > 0.0) == side_k, t, t1)
+            t_kink = jax.lax.stop_gradient(k_hi)
+            t_cut = jnp.where(cross, t_cross, jnp.where(ground, t_root, t1))
+            straddle = straddle & (t_kink <= t_cut)
+            hop = straddle & (t_kink - t <= 3.0 * _KINK_GAP)
+            kink_retry = straddle & ~hop
+            t_land = jnp.where(kink_retry, t_kink - _KINK_GAP, t_land)
+            retry = (retry & ~straddle) | kink_retry
+            cross, ground, near = cross & ~straddle, ground & ~straddle, near & ~straddle
         at_root = ground & ~retry
         hit = at_root | near
-        accept = keep & ~retry
+        accept = keep & ~retry & ~hop
         t_end = jnp.where(cross, t_cross, jnp.where(at_root, t_root, t1))
         y_end = _where_tree(cross | at_root, full.evaluate(t_end), y1)
         peaks = refine_step(self.monitors, self.companions, primal, t, s.y[0], h, ts, ys, t_end, y_end[0],
@@ -314,11 +356,25 @@ class _TangentStepper(Stepper):
         y_end = _maybe(cross, lambda yy: self.on_switch(t_cross, yy, j, side_j), y_end)
         t_next = jnp.where(accept, t_end, t)
         y_next = _where_tree(accept, y_end, s.y)
+        if self.primal_kinks is not None and kink_state:
+            t_hop = t_kink + _KINK_GAP
+            y_hop = _maybe(hop, lambda yy: jax.tree.map(lambda a, b: a + (t_hop - t) * b, yy,
+                                                        self.vector_field(t, yy, None)), s.y)
+            t_next = jnp.where(hop, t_hop, t_next)
+            y_next = _where_tree(hop, y_hop, y_next)
         side = jnp.where(cross & (jnp.arange(s.side.shape[0]) == j), ~s.side, s.side)
         tnext = jnp.where(cross, jnp.minimum(t_cross + (tnext - t_new), s.t_max), tnext)
         tnext = jnp.where(retry, t_land, tnext)
         made_jump = jnp.where(retry, s.made_jump, made_jump | cross)  # restart after a switch
         ctrl_state = _where_tree(retry, s.controller_state, ctrl_state)
+        if self.primal_kinks is not None and kink_state:
+            # past the kink: the next step as long as the one attempted, restarted there;
+            # the controller's kink distances are those of the hopped state
+            tnext = jnp.where(hop, jnp.minimum(t_hop + h, s.t_max), tnext)
+            made_jump = made_jump | hop
+            g_hop = jax.lax.stop_gradient(self.primal_kinks(t_hop, y_hop[0]))
+            pid_state, _, j_state, t_stop = s.controller_state
+            ctrl_state = _where_tree(hop, (pid_state, g_hop, j_state, t_stop), ctrl_state)
         steps = s.steps + 1
         status = step_status(
             hit=hit, reached_t_max=accept & ~cross & (t1 >= s.t_max),
@@ -344,7 +400,8 @@ def _batched_jvp(fn, primals, tangents):
 
 
 def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt: tuple,
-                       impact_time_tolerance: float = 1e-5, tangent_tolerance: float | None = 1e-7):
+                       impact_time_tolerance: float = 1e-5, tangent_tolerance: float | None = 1e-7,
+                       kink_hops: bool = True):
     """Outputs and their derivatives for one case (traceable; vmapped by :func:`sensitivity`).
 
     Returns (values, derivs, diagnostics, status, steps): dicts over
@@ -406,6 +463,7 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         jump = jax.tree.map(lambda a, b: a - b, f_after, f_before)
         return (y, jax.tree.map(lambda s_, d: s_ + factor.reshape((-1,) + (1,) * d.ndim) * d[None], dy, jump))
 
+    kink_hop = (lambda t, y: model.kinks(t, y)) if kink_hops else None
     stepper = _TangentStepper(
         vector_field=augmented_field, height=height, monitors=monitors, companions=companions,
         settings=settings,
@@ -416,7 +474,7 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         norm=_error_norm(None if tangent_tolerance is None
                          else settings.rtol / jnp.maximum(tangent_tolerance, settings.rtol)),
         record_states=True, time_to_ground=jnp.asarray(impact_time_tolerance),
-        primal_field=lambda t, y: field(t, y, model),
+        primal_field=lambda t, y: field(t, y, model), primal_kinks=kink_hop,
     )
     sol = stepper.finish(run_loop(lambda st: stepper.step(st), stepper.init((y0, dy0), params["t_max"]), settings))
     t_final = sol.t_final
@@ -646,7 +704,7 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
                 settings: SolverSettings | None = None, chunk_size: int = 8, mode: str = "forward",
                 tie_tolerance: float = 1e-4, grazing_angle_deg: float = 1.0,
                 tangent_tolerance: float | None = 1e-7, impact_time_tolerance: float = 1e-5,
-                progress: bool = True) -> pd.DataFrame:
+                progress: bool = True, threads: int | None = None) -> pd.DataFrame:
     """Derivatives of ``outputs`` with respect to ``wrt`` for every case.
 
     Parameters
@@ -675,6 +733,8 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
         accurate part; 14 more steps at 1e-5 s than at 1e-3 s)
     progress : print a message while a program compiles and a progress bar over chunks
         (stderr)
+    threads : chunks run concurrently on this many threads (default: one per core, as
+        :func:`tmjax.simulate`); each chunk is one vmapped program of ``chunk_size`` lanes
 
     Returns
     -------
@@ -714,7 +774,8 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
         from tqdm.auto import tqdm
 
         bar = tqdm(total=n, desc="sensitivities", unit="case", file=sys.stderr)
-    for group, target, batch, m in chunks:
+    jobs = []
+    for group, target, batch, m in chunks:  # compile in this thread, before any chunk runs
         key = tuple(sorted(group.items()))
         if mode == "forward":
             options = (("tangent_tolerance", None if tangent_tolerance is None else float(tangent_tolerance)),
@@ -722,17 +783,26 @@ def sensitivity(cases, outputs=_DEFAULT_OUTPUTS, wrt=("vmax", "r1", "utc", "z0")
             program = ("forward", key, settings, wrt, options)
         else:
             program = ("reverse", key, settings, outputs, wrt)
-        fn = _program(program, batch, progress)
-        vals, ders, diag, st, nsteps = jax.device_get(fn(batch))
-        flg = derivative_flags(diag, tie_tolerance, grazing_angle_deg)
-        status[target] = np.asarray(st)[:m]
-        steps[target] = np.asarray(nsteps)[:m]
-        for o in outputs:
-            values[o][target] = np.asarray(vals[o])[:m]
-            derivs[o][target] = np.asarray(ders[o])[:m]
-            flags[o][target] = np.asarray(flg[o])[:m]
-        if bar is not None:
-            bar.update(m)
+        jobs.append((_program(program, batch, progress), target, batch, m))
+
+    def run(job):
+        fn, target, batch, m = job
+        return target, m, jax.device_get(fn(batch))
+
+    threads = default_threads() if threads is None else threads
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads: {threads!r}; must be an integer >= 1")
+    with ThreadPoolExecutor(max_workers=min(threads, len(jobs))) as pool:
+        for target, m, (vals, ders, diag, st, nsteps) in pool.map(run, jobs):
+            flg = derivative_flags(diag, tie_tolerance, grazing_angle_deg)
+            status[target] = np.asarray(st)[:m]
+            steps[target] = np.asarray(nsteps)[:m]
+            for o in outputs:
+                values[o][target] = np.asarray(vals[o])[:m]
+                derivs[o][target] = np.asarray(ders[o])[:m]
+                flags[o][target] = np.asarray(flg[o])[:m]
+            if bar is not None:
+                bar.update(m)
     if bar is not None:
         bar.close()
     ok = status == Status.OK
