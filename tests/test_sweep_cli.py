@@ -170,6 +170,7 @@ def test_sweep_resume_after_kill(tmp_path):
     assert done_before >= 1
     subprocess.run(cmd + ["--resume"], check=True)
     resumed = pd.read_parquet(out)
+    assert not parts.exists()  # removed once the resumed run's file is written and verified
     subprocess.run(cmd, check=True)  # clean run from scratch
     clean = pd.read_parquet(out)
     assert list(resumed["case_index"]) == list(range(6))

@@ -343,7 +343,7 @@ def _clean(parts_dir: Path) -> None:
 def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=DEFAULT_CHUNK_SIZE, workers=None,
               resume=False, scheduler=None, metadata=None, progress=True, fmt="parquet",
               overwrite=False, limits=None, collect=True, spec_sha256=None, cases_sha256=None,
-              scheduler_timeout: float = 10.0):
+              scheduler_timeout: float = 10.0, keep_parts: bool = False):
     """Run ``cases`` chunk by chunk into ``out`` (see the module docstring).
 
     Parameters
@@ -354,6 +354,9 @@ def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=DEFAULT_CHUN
     limits : :class:`tmjax.sweep.Limits` (memory estimate of the case data held at once)
     collect : return all rows as a DataFrame (else a summary dict: ``n`` and ``status``
         counts; the rows are only in ``out``)
+    keep_parts : keep ``OUT.parts/`` after the sweep completes (default: its files are
+        removed once ``out`` is written and read back as complete; an interrupted run
+        always keeps them for ``resume``)
     """
     from . import __version__
     from .api import OUTPUT_COLUMNS
@@ -400,6 +403,14 @@ def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=DEFAULT_CHUN
     out.parent.mkdir(parents=True, exist_ok=True)
     for stale in out.parent.glob(f".{out.name}.*.tmp"):  # left by a kill while assembling
         stale.unlink()
+    if resume and not os.path.lexists(parts_dir) and out.exists():
+        status = _complete_result(out, header, fmt)  # a completed run whose parts are gone
+        if status is not None:
+            if progress:
+                _say(f"{out}: already complete ({n} cases of this spec); nothing to run")
+            if collect:
+                return pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
+            return {"n": n, "status": status}
     parts_dir.mkdir(exist_ok=True)
     found = _read_manifest(parts_dir) if resume else None
     if found is not None:
@@ -414,6 +425,8 @@ def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=DEFAULT_CHUN
         good = {}
     todo = [s for s in starts if s not in good]
     workers = max(1, min(workers, len(todo))) if todo else 1
+    if progress and todo:
+        _say_compiling(space, todo[0], chunks[todo[0]], workers, scheduler)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -455,9 +468,65 @@ def run_sweep(cases, out: Path, *, settings_kwargs=None, chunk_size=DEFAULT_CHUN
     status = _assemble(out, parts_dir, good, n, meta, fmt)
     _write_text_atomic(parts_dir / MANIFEST, json.dumps(
         {**header, "complete": True, "parts": [good[s] for s in sorted(good)]}, indent=1))
+    if not keep_parts:
+        _verify_output(out, n, fmt)
+        _clean(parts_dir)
+        try:
+            parts_dir.rmdir()  # only when empty: files a sweep did not write stay
+        except OSError:
+            _say(f"{parts_dir}: kept (holds files this sweep did not write)")
     if collect:
         return pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
     return {"n": n, "status": status}
+
+
+def _say_compiling(space, start, stop, workers, scheduler) -> None:
+    """One stderr line before the first chunk runs: a first call compiles for 20-40 s."""
+    try:
+        missiles = sorted({str(m) for m in space.frame(start, stop)["missile"]})
+    except (KeyError, ValueError, TypeError):
+        missiles = []
+    what = "/".join(missiles[:4]) + (" ..." if len(missiles) > 4 else "") or "trajectory"
+    where = ("" if workers == 1 and not scheduler
+             else " in each worker" if not scheduler else " on each Dask worker")
+    print(f"compiling the {what} program{where} (first run; cached afterwards) ...",
+          file=sys.stderr, flush=True)
+
+
+def _complete_result(out: Path, header: dict, fmt: str) -> dict | None:
+    """Status counts of ``out`` when it is the complete result of the run ``header``
+    describes (same spec, cases, count, chunk size, settings, version; rows verified);
+    else None (the run starts over)."""
+    import pyarrow.parquet as pq
+
+    meta = _tmjax_meta(out, fmt)
+    if not meta or any(meta.get(k) != header[k] for k, _ in _COMPARED if k != "format"):
+        return None
+    try:
+        _verify_output(out, header["n_cases"], fmt)
+    except (SweepError, OSError, ValueError, KeyError):
+        return None
+    col = (pd.read_csv(out, usecols=["status"])["status"] if fmt == "csv"
+           else pq.read_table(out, columns=["status"]).column("status").to_pandas())
+    return {str(k): int(v) for k, v in col.value_counts().items()}
+
+
+def _verify_output(out: Path, n: int, fmt: str) -> None:
+    """``out`` as written: n rows with case_index 0..n-1 (Parquet: from its footer and the
+    column; CSV: its SHA-256 against the sidecar). Raised before any part is removed."""
+    import pyarrow.parquet as pq
+
+    if fmt == "csv":
+        meta = json.loads(out.with_name(out.name + ".meta.json").read_text())
+        if hashlib.sha256(out.read_bytes()).hexdigest() != meta.get("csv_sha256"):
+            raise SweepError(f"{out}: SHA-256 differs from its .meta.json; parts kept")
+        return
+    pf = pq.ParquetFile(out)
+    if pf.metadata.num_rows != n:
+        raise SweepError(f"{out}: {pf.metadata.num_rows} rows, expected {n}; parts kept")
+    idx = pq.read_table(out, columns=["case_index"]).column("case_index")
+    if idx.to_pylist() != list(range(n)):
+        raise SweepError(f"{out}: case_index is not 0..{n - 1}; parts kept")
 
 
 def _run_chunks(space, todo, chunks, done, settings_kwargs, chunk_size, workers, scheduler,

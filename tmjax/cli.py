@@ -1,4 +1,5 @@
-"""Command line: ``tmjax sweep | sensitivity | worst-case | validate | plot`` (``tmjax COMMAND --help``).
+"""Command line: ``tmjax sweep | sensitivity | worst-case | validate | plot``
+(``tmjax COMMAND --help``; reference: docs/cli.md).
 
 Exit codes: 0 success; 2 bad input (one-line reason on stderr); 1 any other failure.
 """
@@ -35,10 +36,20 @@ def _histories(text: str | None) -> list[int]:
     return idx
 
 
+def _check_units(args) -> None:
+    """--units: one of the display systems (checked before anything is read or computed)."""
+    from .units import DISPLAY_SYSTEMS
+
+    if args.units not in DISPLAY_SYSTEMS:
+        raise ValueError(f"--units {args.units[:40]!r}: expected one of "
+                         f"{', '.join(DISPLAY_SYSTEMS)}")
+
+
 def _check_sweep_flags(args) -> None:
     """Every command-line flag of ``tmjax sweep`` checked before the spec is even read."""
     from .batch import MAX_CHUNK_SIZE
 
+    _check_units(args)
     if not 1 <= args.chunk_size <= MAX_CHUNK_SIZE:
         raise ValueError(f"--chunk-size {args.chunk_size}: must be an integer in "
                          f"[1, {MAX_CHUNK_SIZE}]")
@@ -90,6 +101,7 @@ def _cmd_sweep(args) -> int:
         resume=args.resume, scheduler=args.scheduler, metadata=meta,
         progress=not args.quiet, fmt=fmt, overwrite=args.overwrite, limits=limits,
         collect=False, spec_sha256=sha, scheduler_timeout=args.scheduler_timeout,
+        keep_parts=args.keep_parts,
     )
     if histories:
         path = write_histories(space, histories, out, settings_kwargs=solver,
@@ -99,25 +111,41 @@ def _cmd_sweep(args) -> int:
     print(f"{summary['n']} cases -> {out}; status: "
           + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     if args.show:
-        _show_result(out, fmt, summary["n"])
+        _show_result(out, fmt, summary["n"], args.units)
     return 0
 
 
-def _show_result(out: Path, fmt: str, n: int, limit: int = 200) -> None:
-    """Print the first ``limit`` rows of the result (read from the file, not all of it)."""
+#: Columns ``tmjax sweep --show`` prints (those present in the result).
+SHOW_COLUMNS = ("case_index", "missile", "vmax", "max_speed", "range", "max_height", "status")
+
+
+def _show_result(out: Path, fmt: str, n: int, system: str = "si", limit: int = 200) -> None:
+    """Print the first ``limit`` rows of the result (read from the file, not all of it), in
+    ``system`` units with unit-bearing headers (the units from the file's own metadata)."""
+    import json
+
     import pandas as pd
 
-    cols = ["case_index", "missile", "vmax", "max_speed", "range", "max_height", "status"]
+    from .units import display_frame
+
+    cols = list(SHOW_COLUMNS)
     if fmt == "csv":
         head = pd.read_csv(out, nrows=limit)
+        sidecar = out.with_name(out.name + ".meta.json")
+        units = json.loads(sidecar.read_text()).get("units", {}) if sidecar.exists() else {}
     else:
         import pyarrow.parquet as pq
 
-        batch = next(pq.ParquetFile(out).iter_batches(batch_size=limit, columns=cols))
-        head = batch.to_pandas()
-    print(head[[c for c in cols if c in head]].to_string(index=False))
+        pf = pq.ParquetFile(out)
+        cols = [c for c in cols if c in pf.schema_arrow.names]
+        head = next(pf.iter_batches(batch_size=limit, columns=cols)).to_pandas()
+        raw = (pf.schema_arrow.metadata or {}).get(b"tmjax")
+        units = json.loads(raw).get("units", {}) if raw else {}
+    head = head[[c for c in cols if c in head]]
+    print(display_frame(head, system, units).to_string(index=False))
     if n > limit:
         print(f"... {n - limit} more rows in {out}")
+
 
 
 def _cmd_sensitivity(args) -> int:
@@ -125,9 +153,12 @@ def _cmd_sensitivity(args) -> int:
     import json
 
     from .batch import _write_atomic, check_output_file
+    from .cases import FIELDS
     from .sensitivity import sensitivity
     from .sweep import expand_spec, load_spec, spec_sha256
+    from .units import display_frame
 
+    _check_units(args)
     out = Path(args.output)
     if out.is_dir() or args.output.endswith(("/", os.sep)):
         raise ValueError(f"-o {args.output}: is a directory; give a .parquet or .csv file path")
@@ -140,9 +171,12 @@ def _cmd_sensitivity(args) -> int:
     identity = {"spec_sha256": sha}
     check_output_file(out, identity=identity, overwrite=args.overwrite, fmt=fmt)
     cases = expand_spec(spec)
-    df = sensitivity(cases, outputs=outputs, wrt=wrt)
+    # (tmjax.sensitivity prints its own "preparing the ... program" line before a compile)
+    df = sensitivity(cases, outputs=outputs, wrt=wrt, progress=not args.quiet)
     out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"spec": str(args.spec), "spec_sha256": sha, "outputs": list(outputs), "wrt": list(wrt)}
+    units = {f.name: f.unit for f in FIELDS if f.name in df} | df.attrs.get("units", {})
+    meta = {"spec": str(args.spec), "spec_sha256": sha, "outputs": list(outputs), "wrt": list(wrt),
+            "units": units}
     if fmt == "csv":
         df.to_csv(out, index=False)
         meta["csv_sha256"] = hashlib.sha256(out.read_bytes()).hexdigest()
@@ -150,6 +184,13 @@ def _cmd_sensitivity(args) -> int:
     else:
         _write_atomic(df, out, meta)
     print(f"{len(df)} cases -> {out}")
+    if args.show:
+        cols = ["missile", *[w for w in wrt if w in df], *outputs,
+                *[c for c in df if c.startswith("d_")], "status", "derivative_status"]
+        shown = df[[c for c in dict.fromkeys(cols) if c in df]]
+        print(display_frame(shown, args.units, units).head(200).to_string(index=False))
+        if len(df) > 200:
+            print(f"... {len(df) - 200} more rows in {out}")
     return 0
 
 
@@ -171,7 +212,8 @@ def _cmd_worst_case(args) -> int:
         df, best, n = grid_search(spec, progress=not args.quiet)
         df.to_csv(out / "grid.csv", index=False)
         verdict = "at least as bad" if result.best_value >= best["objective"] else "LESS bad"
-        print(f"  grid: best {spec.objective} = {best['objective']:.6g} {result.unit} over {n} trajectories; "
+        print(f"  grid: best {spec.objective} = {best['objective']:.6g} {result.unit} over "
+              f"{n} trajectories; "
               f"search: {result.best_value:.6g} with {result.trajectories} ({verdict}, "
               f"{n / result.trajectories:.1f}x fewer trajectories)")
     return 0
@@ -213,7 +255,8 @@ def _cmd_plot(args) -> int:
         from .units import FOOT, MPH
 
         case = dict(missile="car", z0=131.23 * FOOT, u0=0.0, w0=0.0, yaw=90.0, vmax=240 * MPH,
-                    utc=60 * MPH, r1=150 * FOOT, xtc0=-149.4 * FOOT, ytc0=0.0, formulation=args.formulation)
+                    utc=60 * MPH, r1=150 * FOOT, xtc0=-149.4 * FOOT, ytc0=0.0,
+                    formulation=args.formulation)
         hist = trajectory(case, n=601)
         path = plots.trajectory_figure(
             hist, Path(args.output) / f"fig_4-1_car_run2_{args.formulation}.png",
@@ -224,14 +267,17 @@ def _cmd_plot(args) -> int:
         if not args.input or not args.x or not args.y:
             raise ValueError("plot sweep: needs RESULTS, --x and --y")
         path = plots.sweep_file_figure(args.input, args.x, args.y.split(","), args.output,
-                                       reference=args.reference or args.report or "auto", series=args.by)
+                                       reference=args.reference or args.report or "auto",
+                                       series=args.by)
         print(path)
         return 0
     raise ValueError(f"plot: unknown figure {args.what!r}")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tmjax", description="Tornado-missile trajectories (EPRI/JPL 1978 model) in JAX.")
+    parser = argparse.ArgumentParser(
+        prog="tmjax", description="Tornado-missile trajectories (EPRI/JPL 1978 model) in JAX.",
+        epilog="Reference of every command and of the spec format: docs/cli.md")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("sweep", help="run a sweep spec (TOML) to Parquet/CSV")
@@ -241,12 +287,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: one per core, at most one per chunk; "
                         "benchmarks/workers.py measures the speed-up; README, Performance)")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE,
-                   help=f"cases per committed chunk (default {DEFAULT_CHUNK_SIZE}; the unit of --resume and "
-                        "progress; results do not depend on it; larger chunks keep more lanes busy)")
-    p.add_argument("--resume", action="store_true", help="keep finished chunks of an interrupted run")
+                   help=f"cases per committed chunk (default {DEFAULT_CHUNK_SIZE}; the unit of "
+                        "--resume and progress; results do not depend on it; larger chunks keep "
+                        "more lanes busy)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep finished chunks of an interrupted run")
     p.add_argument("--scheduler", help="dask.distributed scheduler address (e.g. tcp://host:8786)")
     p.add_argument("--csv", action="store_true", help="write CSV (+ .meta.json) instead of Parquet")
-    p.add_argument("--show", action="store_true", help="print the result table")
+    p.add_argument("--show", action="store_true",
+                   help="print the result table (first 200 rows; headers carry units)")
+    p.add_argument("--units", default="si",
+                   help="units of the printed table: si (default) or english (ft, ft/s, mph for "
+                        "vmax/utc/vtc, mi for r1, lb, deg, rpm); written files stay SI")
+    p.add_argument("--keep-parts", action="store_true",
+                   help="keep OUT.parts/ after a completed sweep (default: removed once OUT is "
+                        "written and verified; an interrupted run keeps it for --resume)")
     p.add_argument("--histories", help="comma-separated case indices whose time histories to save "
                    "(long-form Parquet OUT.histories.parquet)")
     p.add_argument("--overwrite", action="store_true",
@@ -262,34 +317,48 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sensitivity", help="derivatives of outputs wrt case parameters (autodiff)")
     p.add_argument("spec", help="sweep spec file")
-    p.add_argument("-o", "--output", default="out/sensitivity.parquet", help="output .parquet or .csv")
+    p.add_argument("-o", "--output", default="out/sensitivity.parquet",
+                   help="output .parquet or .csv (default out/sensitivity.parquet)")
     p.add_argument("--outputs", default="max_speed,range", help="comma-separated outputs")
-    p.add_argument("--wrt", default="vmax,utc,r1", help="comma-separated parameters (case fields, azimuth)")
+    p.add_argument("--wrt", default="vmax,utc,r1",
+                   help="comma-separated parameters (case fields, azimuth, distance; "
+                        "default vmax,utc,r1)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing OUT that is not a tmjax result of this spec")
+    p.add_argument("--show", action="store_true",
+                   help="print the result table (first 200 rows; headers carry units)")
+    p.add_argument("--units", default="si",
+                   help="units of the printed table: si (default) or english; files stay SI")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=_cmd_sensitivity)
 
-    p = sub.add_parser("worst-case", help="maximise an output over bounded variables (multi-start BFGS)")
+    p = sub.add_parser("worst-case",
+                       help="maximise an output over bounded variables (multi-start BFGS)")
     p.add_argument("spec", help="worst-case spec file (TOML, see tmjax/worst_case.py)")
     p.add_argument("-o", "--output", help="output directory (default out/<spec>/)")
     p.add_argument("--grid", action="store_true",
-                   help="also evaluate the spec's [grid] by brute force and compare (counts trajectories)")
+                   help="also evaluate the spec's [grid] by brute force and compare "
+                        "(counts trajectories)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_worst_case)
 
     p = sub.add_parser("validate", help="reproduce the report's Tables 4-2..4-6, 4-11")
-    p.add_argument("-o", "--output", default="validation", help="output directory (default validation/)")
+    p.add_argument("-o", "--output", default="out/validation",
+                   help="output directory (default out/validation under the working directory)")
     p.add_argument("--tables", help="comma-separated subset, e.g. 4-3,4-11")
     p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("plot", help="figures: wind | car-sample | sweep")
     p.add_argument("what", choices=["wind", "car-sample", "sweep"])
     p.add_argument("input", nargs="?", help="results file (plot sweep)")
-    p.add_argument("-o", "--output", default="figures", help="output directory (default figures/)")
+    p.add_argument("-o", "--output", default="out/figures",
+                   help="output directory (default out/figures under the working directory)")
     p.add_argument("--x", help="x column (plot sweep)")
     p.add_argument("--y", help="comma-separated y columns (plot sweep)")
-    p.add_argument("--formulation", default="jpl1978", help="car-sample formulation (default jpl1978)")
-    p.add_argument("--reference", help="plot sweep: overlay the report's stated values of this figure "
+    p.add_argument("--formulation", default="jpl1978",
+                   help="car-sample formulation (default jpl1978)")
+    p.add_argument("--reference",
+                   help="plot sweep: overlay the report's stated values of this figure "
                    "(fig_4-2 .. fig_4-6, tmjax/data/report_figures.toml) or 'none'; default: the "
                    "figure whose spec produced RESULTS")
     p.add_argument("--report", help=argparse.SUPPRESS)  # old spelling of --reference

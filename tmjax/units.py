@@ -243,3 +243,76 @@ def ft_per_s(v_m_s):
 def mph(v_m_s):
     """Metres per second to miles per hour."""
     return np.asarray(v_m_s) / MPH
+
+
+# ---- display: tables a person reads -----------------------------------------------------
+
+#: Unit systems of :func:`display_frame` (``tmjax ... --units``).
+DISPLAY_SYSTEMS = ("si", "english")
+#: English display unit of a column by name (the report's units for the wind field and
+#: the storm-centre offsets); other columns by their SI unit (:data:`ENGLISH_BY_SI`).
+ENGLISH_BY_COLUMN = {"vmax": "mph", "utc": "mph", "vtc": "mph", "r1": "mi",
+                     "xtc0": "mi", "ytc0": "mi", "distance": "mi"}
+#: English display unit of an SI unit (as written in ``df.attrs["units"]``).
+ENGLISH_BY_SI = {"m/s": "ft/s", "m": "ft", "kg": "lb", "rad/s": "rpm", "deg": "deg", "s": "s",
+                 "m^2/kg": "ft^2/lb", "m**2/kg": "ft^2/lb", "m^2/s": "ft^2/s",
+                 "m**2/s": "ft^2/s", "kg/m^3": "lb/ft^3", "kg/m**3": "lb/ft^3",
+                 "m/s^2": "ft/s^2", "m/s**2": "ft/s^2", "m^2": "ft^2", "m**2": "ft^2"}
+_NO_UNIT = ("", "-")
+
+
+def _factor(si: str, unit: str) -> float:
+    """Value in ``unit`` of one ``si`` (pint; "rpm" counts revolutions of 2 pi rad)."""
+    return float(registry().Quantity(1.0, si.replace("^", "**"))
+                 .to(unit.replace("^", "**")).magnitude)
+
+
+def display_unit(column: str, si: str, system: str = "si") -> tuple[str, float]:
+    """(display unit, factor) of ``column`` whose SI unit is ``si``: display value = SI
+    value * factor. ``"A per B"`` (a derivative ``d_<output>_d_<param>``) converts both
+    sides, B by the parameter's column when the name says which it is."""
+    if system not in DISPLAY_SYSTEMS:
+        raise ValueError(f"--units {system!r}: expected one of {', '.join(DISPLAY_SYSTEMS)}")
+    si = (si or "").strip()
+    if system == "si" or si in _NO_UNIT:
+        return si, 1.0
+    if " per " in si:
+        num, den = (s.strip() for s in si.split(" per ", 1))
+        num_col = den_col = ""
+        if column.startswith("d_") and "_d_" in column[2:]:
+            num_col, den_col = column[2:].split("_d_", 1)
+        u_num, f_num = display_unit(num_col, num, system)
+        u_den, f_den = display_unit(den_col, den, system)
+        return f"{u_num or '-'} per {u_den or '-'}", f_num / f_den
+    unit = ENGLISH_BY_COLUMN.get(column) or ENGLISH_BY_SI.get(si)
+    if unit is None:  # no English counterpart listed: stays SI
+        return si, 1.0
+    return unit, _factor(si, unit)
+
+
+def display_frame(df, system: str = "si", units: dict | None = None):
+    """A copy of ``df`` for printing: numeric columns converted to ``system`` ("si" or
+    "english": the report's ft, ft/s, mph for vmax/utc/vtc, mi for r1 and the storm-centre
+    offsets, lb, deg, rpm) and headers ``name [unit]``.
+
+    ``units`` maps column -> SI unit (default ``df.attrs["units"]``, as set by
+    :func:`tmjax.simulate`); columns without a unit, strings and ``"-"`` keep their name.
+    Written files stay SI: this is for display only.
+    """
+    import pandas as pd
+
+    if system not in DISPLAY_SYSTEMS:
+        raise ValueError(f"--units {system!r}: expected one of {', '.join(DISPLAY_SYSTEMS)}")
+    units = dict(df.attrs.get("units", {}) if units is None else units)
+    out = {}
+    for col in df.columns:
+        si = units.get(col, "")
+        values = df[col]
+        if not pd.api.types.is_numeric_dtype(values) or pd.api.types.is_bool_dtype(values):
+            si = ""
+        unit, factor = display_unit(col, si, system)
+        if unit in _NO_UNIT:
+            out[col] = values
+        else:
+            out[f"{col} [{unit}]"] = values * factor if factor != 1.0 else values
+    return pd.DataFrame(out, index=df.index)
