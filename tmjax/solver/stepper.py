@@ -313,41 +313,41 @@ class Stepper(eqx.Module):
         ts = t0 + self._fractions() * (t1 - t0)
         return interp, ts, jax.vmap(interp.evaluate)(ts)
 
+    def _finish_deferred(self, s: LoopState, hit):
+        """Deferred mode: recompute, in one vmap, each monitor's candidate step and the step
+        that reached the ground (from its start; steps never taken are safe dummies of 1 s),
+        locate the impact in the last and refine every monitor's peak in its own candidate
+        step and in the last step up to the impact."""
+        c = s.candidates
+        k = c.estimate.shape[0]
+        found = jnp.isfinite(c.estimate)
+        rows = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y[None]]), a, b)  # noqa: E731
+        t0s, y0s = jnp.concatenate([c.t0, s.t[None]]), rows(c.y0, s.y)
+        t1s = jnp.concatenate([jnp.where(found, c.t1, c.t0 + 1.0), jnp.where(hit, s.t1, s.t + 1.0)[None]])
+        interp, ts, ys = jax.vmap(self._samples)(t0s, t1s, y0s, rows(c.solver_state, s.solver_state))
+        last = lambda tree: jax.tree.map(lambda x: x[-1], tree)  # noqa: E731
+        # the impact, in the last step (its samples and the dip time as brackets)
+        final, t1 = last(interp), t1s[-1]
+        ts_all = jnp.sort(jnp.concatenate([ts[-1], jnp.where(hit, s.dip_time, t1)[None]]))
+        below = jax.vmap(lambda tt: self.height(final.evaluate(tt)))(ts_all) <= 0.0
+        t_impact, y_impact = locate_impact(self.vector_field, self.height, final, s.t, ts_all, below)
+        # the peaks of every recomputed step up to its end (the last: up to the impact)
+        t_end = jnp.concatenate([t1s[:-1], t_impact[None]])
+        y_end = rows(jax.tree.map(lambda x: x[:-1, -1], ys), y_impact)
+        p = jax.vmap(lambda it, t0, y0, h, tt, yy, te, ye: refine_step(
+            self.monitors, self.companions, it, t0, y0, h, tt, yy, te, ye, self.settings.samples))(
+            interp, t0s, y0s, t1s - t0s, ts, ys, t_end, y_end)
+        kk = jnp.arange(k)
+        maxima, _ = s.maxima.update(found, p.value[kk, kk], p.time[kk, kk], p.companions[kk, kk])
+        maxima, _ = maxima.update(hit, p.value[k], p.time[k], p.companions[k])
+        saved = s.saved if self.save_ts is None else self._save(s.saved, hit, s.t, t1, t_impact, final)
+        return maxima, jnp.where(hit, t_impact, s.t), _where(hit, y_impact, s.y), saved
+
     def finish(self, s: LoopState) -> Solution:
         status = jnp.where(s.status == RUNNING, Status.MAX_STEPS, s.status)
         maxima, t_final, y_final, saved = s.maxima, s.t, s.y, s.saved
         if not self.events:
-            samples = self.settings.samples
-            c = s.candidates
-            hit = status == Status.OK
-            # recompute, in one vmap, each monitor's candidate step and the step that reached
-            # the ground (from its start); steps never taken are safe dummies of length 1 s
-            found = jnp.isfinite(c.estimate)
-            rows = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y[None]]), a, b)  # noqa: E731
-            t0s = jnp.concatenate([c.t0, s.t[None]])
-            t1s = jnp.concatenate([jnp.where(found, c.t1, c.t0 + 1.0), jnp.where(hit, s.t1, s.t + 1.0)[None]])
-            interp, ts, ys = jax.vmap(self._samples)(t0s, t1s, rows(c.y0, s.y), rows(c.solver_state, s.solver_state))
-            last = lambda tree: jax.tree.map(lambda x: x[-1], tree)  # noqa: E731
-            k = c.estimate.shape[0]
-
-            # the impact, in the last step
-            t1, final, ts_f = t1s[-1], last(interp), ts[-1]
-            ts_all = jnp.sort(jnp.concatenate([ts_f, jnp.where(hit, s.dip_time, t1)[None]]))
-            below = jax.vmap(lambda tt: self.height(final.evaluate(tt)))(ts_all) <= 0.0
-            t_impact, y_impact = locate_impact(self.vector_field, self.height, final, s.t, ts_all, below)
-            # the peaks of every step up to its end (the last step: up to the impact), in one vmap
-            t_end = jnp.concatenate([t1s[:-1], t_impact[None]])
-            y_end = rows(jax.tree.map(lambda x: x[:-1, -1], ys), y_impact)
-            refine = lambda i, t0, y0, h, tt, yy, te, ye: refine_step(  # noqa: E731
-                self.monitors, self.companions, jax.tree.map(lambda x: x[i], interp), t0, y0, h, tt, yy, te, ye,
-                samples)
-            p = jax.vmap(refine)(jnp.arange(k + 1), t0s, rows(c.y0, s.y), t1s - t0s, ts, ys, t_end, y_end)
-            kk = jnp.arange(k)
-            maxima, _ = maxima.update(found, p.value[kk, kk], p.time[kk, kk], p.companions[kk, kk])
-            maxima, _ = maxima.update(hit, p.value[k], p.time[k], p.companions[k])
-            t_final, y_final = jnp.where(hit, t_impact, s.t), _where(hit, y_impact, s.y)
-            if self.save_ts is not None:
-                saved = self._save(saved, hit, s.t, t1, t_impact, final)
+            maxima, t_final, y_final, saved = self._finish_deferred(s, status == Status.OK)
         records = s.peaks
         return Solution(
             maxima=maxima.value, argmax_time=maxima.time, at_max=maxima.companions, t_final=t_final,
