@@ -53,7 +53,7 @@ def calls(monkeypatch):
     """Patch the integrator; the list collects the (first case index of) chunks run."""
     ran = []
 
-    def fake(cases, settings_kwargs, chunk_size):
+    def fake(cases, settings_kwargs, chunk_size, threads=1):
         ran.append(len(cases))
         return fake_simulate(cases, settings_kwargs, chunk_size)
 
@@ -67,8 +67,9 @@ def _write(path, text):
 
 
 def _sweep(spec, out, *extra, chunk=16):
+    # --keep-parts: these tests inspect and tamper with the parts of a completed sweep
     return main(["sweep", str(spec), "-o", str(out), "--workers", "1", "-q",
-                 "--chunk-size", str(chunk), *extra])
+                 "--chunk-size", str(chunk), "--keep-parts", *extra])
 
 
 @pytest.fixture
