@@ -18,9 +18,12 @@ derivatives those of the continuous solution, not of one discretisation of it:
    near-ground profiles with their infinite slope at z = 0. Measured on 3 random 12-in
    pipes at rtol 1e-10: median 8e-4 relative, 21 % of the pairs within 1e-4, and 47 %
    at best when accepted steps were also cut to end within 1e-7 s past every table kink;
-   with tangents controlled to 1e-7, 97.5 %.) The coefficient tables' kinks are not
-   stopped at: the steps land just past them (:class:`KinkLandingController`), and the
-   tangents' error control does the rest.
+   with tangents controlled to 1e-7, 98.6 %.) At the coefficient tables' kinks df/dy
+   jumps, and a step across one is O(h) wrong for the tangents wherever the kink lies in
+   it (Tsit5's weights of the stages at c = 1 are large): such a step is retried to end
+   ``_KINK_GAP`` before the kink, the state hops across it and the solver restarts
+   (:class:`_TangentStepper`). Without the hops the error control cut the steps at every
+   kink instead (2-3x the steps; a random car's steps even collapsed approaching one).
 2. **Jumps across the wind field's discontinuities.** w jumps on the cylinders r = r1 and
    r = r0 about the moving centre (:func:`tmjax.wind_field.discontinuity_distances`). The
    integrator stops on each crossing and applies the jump of the tangents,
@@ -228,8 +231,13 @@ class _TangentStepper(Stepper):
     where a state is kept: the step's cut (switch or ground), the maxima. The bisections
     and the state reset at a switch run only in steps that need them (:func:`_gated_bisect`,
     :func:`_maybe`). ``height``, ``monitors``, ``companions``, ``switches`` and
-    ``primal_field`` act on y; ``vector_field``, ``on_switch``, ``kinks``, ``jumps`` and
-    ``norm`` on (y, dy).
+    ``primal_field``, ``primal_kinks`` act on y; ``vector_field``, ``on_switch``, ``kinks``,
+    ``jumps`` and ``norm`` on (y, dy).
+
+    A table kink: a step across one (its kink distances change sign) is retried to end
+    ``_KINK_GAP`` before the first crossing (bisection on the primal interpolant); from
+    there the state hops across (an Euler step of at most 4 ``_KINK_GAP``) and the solver
+    restarts, so that no step has stages on both sides of a kink.
 
     The ground: a step that reaches it is retried to end ``impact_time_tolerance`` before
     the impact (the root on the interpolant), so that no step integrates the tangents
