@@ -212,6 +212,15 @@ def bench_missile(missile, a, log):
                 log(f"[{missile}] tmjax width {width:4d} N {n:6d}, 1 thread: {n / dt1:9.1f} traj/s")
             if n == n_max:
                 tm_out[width] = df
+    # the default program (kink_steps on), the one users run: the headline contender
+    default = tmjax.SolverSettings(rtol=a.rtol, atol=a.atol)
+    tmjax.simulate(cs[:8], settings=default)
+    for n in ns:
+        dt, df = _timed(lambda n=n: tmjax.simulate(cs[:n], settings=default))
+        res["rates"][("tmjax-default", None, n)] = n / dt
+        log(f"[{missile}] tmjax default settings (kink_steps) N {n:6d}: {n / dt:9.1f} traj/s")
+        if n == n_max:
+            default_df = df
     w0 = a.widths[0]
     settings = by_width[w0]
     tm_df = tm_out[w0]
@@ -290,6 +299,8 @@ def bench_missile(missile, a, log):
     col = bl.NUMBA_FIELDS.index
     contenders = {
         "tmjax (vectorised)": (min(n_acc, n_max), {k: tm_df[k].to_numpy() for k in OUTPUTS}, tm_df["steps"].to_numpy()),
+        "tmjax (default settings, kink_steps)": (min(n_acc, n_max), {k: default_df[k].to_numpy() for k in OUTPUTS},
+                                                 default_df["steps"].to_numpy()),
         "tmjax (one at a time)": (min(n_acc, n1), {k: df1[k] for k in OUTPUTS}, df1["steps"]),
         "SciPy RK45": (min(n_acc, ns_sp), {k: [s[k] for s in sp] for k in OUTPUTS}, np.array([s["steps"] for s in sp])),
         "numba Tsit5": (min(n_acc, n_max), {k: nb_out[:, col(k)] for k in OUTPUTS}, nb_out[:, col("steps")]),
@@ -387,8 +398,8 @@ def report(results, cm, a, machine):
         sp = r[("scipy", None, None)]
         one = r[("tmjax-1", None, None)]
         lines += [f"## {ms}: trajectories per second", ""]
-        hdr = ["N"] + [f"tmjax width {c}" for c in a.widths] + [f"tmjax width {a.widths[0]}, 1 thread",
-            "tmjax best", f"SciPy RK45 (on min(N, {a.scipy_n}))", "numba 1 thread", f"numba {a.threads} threads",
+        hdr = ["N", "tmjax default settings"] + [f"tmjax width {c}" for c in a.widths] + [
+            f"tmjax width {a.widths[0]}, 1 thread", "tmjax best", f"SciPy RK45 (on min(N, {a.scipy_n}))", "numba 1 thread", f"numba {a.threads} threads",
             f"tmjax one at a time (on {min(a.single_n, max(res['ns']))})",
             "tmjax/SciPy", "tmjax/numba-1", f"tmjax/numba-{a.threads}", "tmjax vec/one-at-a-time"]
         lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
@@ -396,8 +407,8 @@ def report(results, cm, a, machine):
             tm = [r[("tmjax", c, n)] for c in a.widths]
             best = max(tm)
             n1, npar = r[("numba-1", None, n)], r[("numba-p", None, n)]
-            vals = [n, *tm, r[("tmjax-t1", a.widths[0], n)], best, sp, n1, npar, one, best / sp, best / n1,
-                    best / npar, best / one]
+            vals = [n, r[("tmjax-default", None, n)], *tm, r[("tmjax-t1", a.widths[0], n)], best, sp, n1, npar,
+                    one, best / sp, best / n1, best / npar, best / one]
             lines.append("| " + " | ".join(_fmt(v) for v in vals) + " |")
             for name, v in zip(hdr[1:], vals[1:], strict=True):
                 rows.append(dict(section="throughput", missile=ms, contender=name, n=n, metric="traj/s" if "/" not in name else "ratio", value=v))
@@ -427,7 +438,9 @@ def report(results, cm, a, machine):
             f"vectorised, max relative difference of max_speed: {_fmt(res.get('single_max_rel_diff'))}; numba prange results "
             f"identical to 1 thread: {res.get('numba_parallel_identical', '-')}. Cases not ending in an impact: {res['not_ok']}. "
             f"tmjax runs the queue engine (lanes refilled as trajectories end) on one thread per core; "
-            f"'1 thread' is the same program on one thread.",
+            f"'1 thread' is the same program on one thread. The width columns and the ratios use the plain "
+            f"controller (kink_steps off) that the baselines implement; 'default settings' is what users run "
+            f"(kink_steps on, width 64), with its accuracy in the table below.",
             "",
             f"### {ms}: lane efficiency (attempted steps / (lanes x loop iterations))",
             "",
@@ -498,10 +511,14 @@ def targets(results, cm, a, rows):
         ms, r = res["missile"], res["rates"]
         n_t = 4096 if 4096 in res["ns"] else max(res["ns"])
         best = max(r[("tmjax", c, n_t)] for c in a.widths)
+        dflt = r[("tmjax-default", None, n_t)]
         n1, npar, sp = r[("numba-1", None, n_t)], r[("numba-p", None, n_t)], r[("scipy", None, None)]
-        add(f"{ms}: tmjax >= 1.0x numba on {a.threads} threads (N = {n_t}, wall)", best / npar, best / npar >= 1.0,
-            f"{best / npar:.2f}x ({best:.0f} vs {npar:.0f} traj/s); vs numba 1 thread {best / n1:.2f}x; "
-            f"vs SciPy {best / sp:.0f}x", ms)
+        add(f"{ms}: simulate (default settings) >= 1.0x numba on {a.threads} threads (N = {n_t}, wall)", dflt / npar,
+            dflt / npar >= 1.0, f"{dflt / npar:.2f}x ({dflt:.0f} vs {npar:.0f} traj/s); vs numba 1 thread "
+            f"{dflt / n1:.2f}x; vs SciPy {dflt / sp:.0f}x", ms)
+        add(f"{ms}: simulate, same controller as numba (kink_steps off) >= 1.0x numba on {a.threads} threads",
+            best / npar, best / npar >= 1.0, f"{best / npar:.2f}x ({best:.0f} vs {npar:.0f} traj/s); vs numba 1 "
+            f"thread {best / n1:.2f}x; vs SciPy {best / sp:.0f}x", ms)
         effs = {(c, n): v for (c, n), v in res["lane_efficiency"].items() if n >= 4 * c}
         if effs:
             worst = min(effs, key=effs.get)
