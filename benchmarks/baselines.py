@@ -20,7 +20,7 @@ accepted steps):
   max speed sampled on the dense output, 8 points per accepted step (what a user would
   write).
 * :func:`solve_numba` — an ``@njit`` adaptive **Tsit5** that mirrors tmjax's loop
-  (``tmjax.solve.integrate``): diffrax's Tsit5 tableau and 5th-order interpolant, the
+  (``tmjax.solver``): diffrax's Tsit5 tableau and 5th-order interpolant, the
   ``PIDController(pcoeff=0, icoeff=1)`` I-controller exactly as diffrax implements it
   (RMS norm of err / (atol + rtol max(|y0|, |y1|)), safety 0.9, factor in [0.2, 10] and
   >= 1 after an accepted step, error order 5, dtmax), diffrax's initial step selection,
@@ -613,7 +613,7 @@ def solve_scipy(params, y0, rtol, atol, method="RK45", t_max=60.0, max_step=0.05
 
 
 # ---------------------------------------------------------------------------------------
-# numba baseline: Tsit5 + diffrax's I-controller, mirroring tmjax.solve.integrate
+# numba baseline: Tsit5 + diffrax's I-controller, mirroring tmjax.solver (Stepper)
 # ---------------------------------------------------------------------------------------
 
 
@@ -633,7 +633,7 @@ _TS_A, _TS_B, _TS_E, _TS_C = _tsit5_tableau()
 
 #: fields of the array that solve_numba returns
 NUMBA_FIELDS = ("max_speed", "range", "impact_speed", "impact_time", "steps", "attempted", "nfev", "status")
-#: status codes (as tmjax.solve.Status)
+#: status codes (as tmjax.solver.settings.Status)
 OK, T_MAX, MAX_STEPS, NONFINITE, STEP_SIZE = 0, 1, 2, 3, 4
 
 
@@ -800,7 +800,7 @@ def _solve_core(p, y0, rtol, atol, t_max, dtmax, dtmin, max_steps, samples):
                 t_end = t_root - rp[2] / (-1.0 if dz_dt == 0.0 else dz_dt)
                 for j in range(n):
                     y1[j] = yroot[j] + ydot[j] * (t_end - t_root)  # y_impact
-            # ---- running maximum of |v_O| (tmjax.solve: samples + parabola + end) ---
+            # ---- running maximum of |v_O| (tmjax.solver.maxima: samples + parabola + end) ---
             mon_start = reference_speed(y, p)
             best = -1
             v_sample = -math.inf
@@ -887,7 +887,7 @@ def solve_numba(params, y0, rtol, atol, t_max=60.0, dtmax=0.05, dtmin=1e-9, max_
     """One trajectory with the jitted Tsit5 (see the module docstring).
 
     Returns a float64 array with :data:`NUMBA_FIELDS` (max_speed, range, impact_speed,
-    impact_time, steps = accepted, attempted, nfev, status code as tmjax.solve.Status).
+    impact_time, steps = accepted, attempted, nfev, status code as tmjax.solver.settings.Status).
     """
     y = np.ascontiguousarray(y0, dtype=np.float64).copy()
     return _solve_numba(params, y, float(rtol), float(atol), float(t_max), float(dtmax),

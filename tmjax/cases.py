@@ -149,7 +149,7 @@ FIELDS: tuple[Field, ...] = (
     Field("formulation", "string", "newton-euler", "",
           doc="newton-euler | jpl1978 | jpl1978-physical"),
     Field("cg_construction", "string", "added-mass", "",
-          doc="added-mass | fixed-total (MODEL_NOTES D7)"),
+          doc="added-mass | fixed-total (docs/model.md §cg-offset)"),
     Field("t_max", "time", 60.0, "s", 0.0, 600.0, True, "maximum flight time"),
     Field("density", "density", RHO_AIR_REPORT, "kg/m^3", 0.3, 2.0,
           doc="air density (report: 0.0807223 lbm/ft^3)"),

@@ -78,7 +78,7 @@ from .api import build_model, padded_batches, simulate
 from .cases import FIELD_BY_NAME, NUMERIC_FIELDS, normalise_cases
 from .missiles import nominal_mass
 from .sensitivity import case_sensitivities, sensitivity
-from .solve import SolverSettings, Status
+from .solver.settings import SolverSettings, Status
 from .sweep import SpecError, _check_solver, _si, centre_from_placement, expand_spec, placement_from_centre, read_toml
 
 __all__ = ["OBJECTIVES", "WorstCaseSpec", "WorstCaseResult", "load_worst_case_spec", "worst_case",
