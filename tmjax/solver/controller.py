@@ -54,7 +54,9 @@ class KinkLandingController(diffrax.AbstractStepSizeController):
 
     kinks : (t, y) -> (s,) signed distances to the kink surfaces
     jumps : optional (t, y) -> (r,) signed distances to the jump surfaces
-    Its state is (PID state, kink distances at the current state, jump distances, t1).
+    Its state is the tuple (PID state, kink distances at the current state, jump distances,
+    t1). :mod:`tmjax.sensitivity`'s kink hop reads and writes that layout (it checks the
+    length): change both together.
     """
 
     controller: diffrax.PIDController
