@@ -277,16 +277,9 @@ class _TangentStepper(Stepper):
         )
 
     def step(self, s: LoopState) -> LoopState:
-        solver, term, settings = self.solver, self.term, self.settings
-        y1, y_err, dense, solver_state1, solver_result = solver.step(
-            term, s.t, s.t1, s.y, None, s.solver_state, s.made_jump)
-        finite = _all_finite(y1) & _all_finite(y_err)
-        y_err = jax.tree.map(lambda e: jnp.where(finite, e, jnp.inf), y_err)
-        y1 = _where_tree(finite, y1, s.y)
-        keep, t_new, tnext, made_jump, ctrl_state, ctrl_result = self.controller.adapt_step_size(
-            s.t, s.t1, s.y, y1, None, y_err, solver.error_order(term), s.controller_state)
-        keep = keep & finite
-        tnext = jnp.minimum(tnext, s.t_max)
+        solver, settings = self.solver, self.settings
+        y1, dense, solver_state1, solver_result, finite, keep, t_new, tnext, made_jump, ctrl_state, \
+            ctrl_result = self.attempt(s)
         full = solver.interpolation_cls(t0=s.t, t1=s.t1, **dense)
         primal = solver.interpolation_cls(t0=s.t, t1=s.t1, **{k: v[0] for k, v in dense.items()})
         t, t1 = s.t, s.t1
@@ -395,10 +388,6 @@ class _TangentStepper(Stepper):
             (t_next, y_next, tnext, _where_tree(accept, solver_state1, s.solver_state), ctrl_state, made_jump,
              status, steps, s.accepted + accept.astype(steps.dtype), maxima, records, side),
         )
-
-
-def _all_finite(tree):
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
 def _batched_jvp(fn, primals, tangents):

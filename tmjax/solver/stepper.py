@@ -33,6 +33,7 @@ below ``dtmin``, the step budget and the flight-time limit become a status code
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import diffrax
 import equinox as eqx
@@ -45,7 +46,7 @@ from .maxima import Candidates, PeakRecords, RunningMaxima, hermite_min_fraction
 from .settings import SOLVERS, SolverSettings, Status
 from .status import RUNNING, step_status
 
-__all__ = ["LoopState", "Solution", "Stepper"]
+__all__ = ["Attempt", "LoopState", "Solution", "Stepper"]
 
 
 def _where(pred, a, b):
@@ -102,6 +103,22 @@ class Solution(eqx.Module):
     state_at_max: object = None
     max_kind: object = None
     second_peak: object = None
+
+
+class Attempt(NamedTuple):
+    """A trial step and the controller's verdict on it (:meth:`Stepper.attempt`)."""
+
+    y1: object  # end state (the start state where the trial was not finite)
+    dense: dict  # the solver's dense-output information
+    solver_state: object  # solver state after the step (FSAL stage)
+    solver_result: object
+    finite: jnp.ndarray  # the trial step was finite
+    keep: jnp.ndarray  # accepted (and finite)
+    t_new: jnp.ndarray  # the controller's next start time
+    tnext: jnp.ndarray  # its next end time (at most t_max)
+    made_jump: jnp.ndarray
+    controller_state: object
+    controller_result: object
 
 
 class Stepper(eqx.Module):
@@ -208,8 +225,8 @@ class Stepper(eqx.Module):
             accepted=jnp.asarray(0), maxima=RunningMaxima.start(t0, m0, c0), **extra,
         )
 
-    def step(self, s: LoopState) -> LoopState:
-        """One attempted step (the loop body)."""
+    def attempt(self, s: LoopState) -> Attempt:
+        """The trial step [s.t, s.t1] and the controller's verdict (every mode's first part)."""
         solver, term = self.solver, self.term
         y1, y_err, dense, solver_state1, solver_result = solver.step(
             term, s.t, s.t1, s.y, None, s.solver_state, s.made_jump)
@@ -219,8 +236,14 @@ class Stepper(eqx.Module):
         y1 = _where(finite, y1, s.y)
         keep, t_new, tnext, made_jump, ctrl_state, ctrl_result = self.controller.adapt_step_size(
             s.t, s.t1, s.y, y1, None, y_err, solver.error_order(term), s.controller_state)
-        keep = keep & finite
-        tnext = jnp.minimum(tnext, s.t_max)
+        return Attempt(y1, dense, solver_state1, solver_result, finite, keep & finite, t_new,
+                       jnp.minimum(tnext, s.t_max), made_jump, ctrl_state, ctrl_result)
+
+    def step(self, s: LoopState) -> LoopState:
+        """One attempted step (the loop body)."""
+        solver = self.solver
+        y1, dense, solver_state1, solver_result, finite, keep, t_new, tnext, made_jump, ctrl_state, \
+            ctrl_result = self.attempt(s)
         interp = solver.interpolation_cls(t0=s.t, t1=s.t1, **dense)
         s = eqx.tree_at(lambda q: (q.controller_state, q.made_jump), s, (ctrl_state, made_jump))
         if self.events:
