@@ -25,7 +25,46 @@ def configure_compilation_cache() -> str | None:
         return None
     jax.config.update("jax_compilation_cache_dir", setting)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    _atomic_cache_writes()
     return setting
+
+
+def _atomic_cache_writes() -> None:
+    """Make JAX's persistent cache write its entries atomically (temporary file + rename).
+
+    JAX (0.10) writes a cache entry with one ``write_bytes``: a process killed during the
+    write (``kill -9`` of a sweep) or a concurrent reader (sweep workers compiling the same
+    program) can leave or see a truncated entry. This patches the private ``LRUCache.put``
+    of the no-eviction cache tmjax configures; if JAX's internals differ, nothing is
+    changed. (A test process aborted once here inside JAX while deserialising a cached
+    executable; every entry of that cache decompressed afterwards, so the cause of that
+    abort is not known: this closes one possible cause.)
+    """
+    try:
+        from jax._src import lru_cache
+    except ImportError:
+        return
+    cls = getattr(lru_cache, "LRUCache", None)
+    suffix = getattr(lru_cache, "_CACHE_SUFFIX", None)
+    if cls is None or suffix is None or getattr(cls.put, "_tmjax_atomic", False):
+        return
+    original = cls.put
+
+    def put(self, key, value):
+        if getattr(self, "eviction_enabled", True) or not key:
+            return original(self, key, value)
+        path = Path(str(self.path)) / f"{key}{suffix}"
+        if path.exists():
+            return
+        tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+        try:
+            tmp.write_bytes(value)
+            os.replace(tmp, path)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+
+    put._tmjax_atomic = True
+    cls.put = put
 
 
 # -- stored programs -----------------------------------------------------------------------
