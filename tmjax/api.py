@@ -291,6 +291,8 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
     frame = normalise_cases(cases)
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size: {chunk_size!r}; must be an integer >= 1")
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress: {type(progress).__name__} is not callable (a function of the cases done)")
     threads = default_threads() if threads is None else threads
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise ValueError(f"threads: {threads!r}; must be an integer >= 1")
