@@ -99,10 +99,10 @@ def _child(a):
         # the Python side of a cold first call: tracing and lowering the queue program
         import jax.numpy as jnp
 
-        from tmjax.api import _queue_program, padded_batches, queue_length
+        from tmjax.api import _queue_program, case_groups, queue_length
         from tmjax.cases import NUMERIC_FIELDS, normalise_cases
 
-        group = next(padded_batches(normalise_cases(cs), 1, width=1))[0]
+        group = next(case_groups(normalise_cases(cs)))[0]
         specs = ({k: jax.ShapeDtypeStruct((queue_length(settings),), jnp.float64) for k in NUMERIC_FIELDS},
                  jax.ShapeDtypeStruct((), jnp.int32))
         t = time.perf_counter()

@@ -70,7 +70,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap", width=64):
     import jax.numpy as jnp
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    from tmjax.api import OUTPUT_COLUMNS, _queue_program, padded_batches, queue_length
+    from tmjax.api import OUTPUT_COLUMNS, _queue_program, case_groups, queue_length
     from tmjax.cases import NUMERIC_FIELDS, normalise_cases
     from tmjax.solver.settings import STATUS_NAMES, SolverSettings, Status
 
@@ -87,7 +87,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap", width=64):
     results = {k: np.full(len(frame), np.nan) for k in names}
     status = np.full(len(frame), Status.INVALID, dtype=int)
     compiled = {}
-    for group, rows, _, _ in padded_batches(frame, len(frame), width=1):
+    for group, rows in case_groups(frame):
         key = tuple(sorted(group.items()))
         if key not in compiled:
             run = _queue_program(group, settings)

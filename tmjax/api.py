@@ -228,6 +228,16 @@ def padded_batches(frame: pd.DataFrame, chunk_size: int, *, width: int | None = 
     max(chunk_size, _MIN_WIDTH): batches narrower than _MIN_WIDTH compile to scalar code
     whose last bits differ.
     """
+    for group, rows in case_groups(frame):
+        length = (lambda n: -(-n // width) * width) if width else (lambda n: max(chunk_size, _MIN_WIDTH))
+        for target, batch, n in _padded_chunks(frame, rows, chunk_size, length):
+            yield group, target, batch, n
+
+
+def case_groups(frame: pd.DataFrame):
+    """Yield ``(group, rows)``: the static group fields of each compiled program (plus
+    ``default_mass``: the catalogue mass is used unless the case gives one) and the frame
+    rows of its cases."""
     for key, idx in frame.groupby(list(GROUP_FIELDS), sort=False).groups.items():
         idx = np.asarray(idx)
         masses = frame.loc[idx, "mass"].to_numpy(float)
@@ -235,18 +245,21 @@ def padded_batches(frame: pd.DataFrame, chunk_size: int, *, width: int | None = 
             sel = np.isnan(masses) if use_default else ~np.isnan(masses)
             if not sel.any():
                 continue
-            rows = idx[sel]
             group = dict(zip(GROUP_FIELDS, key, strict=True))
             group["dof"] = int(group["dof"])
             group["default_mass"] = use_default
-            numeric = {k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS}
-            for start in range(0, len(rows), chunk_size):
-                stop = min(start + chunk_size, len(rows))
-                n = stop - start
-                size = -(-n // width) * width if width else max(chunk_size, _MIN_WIDTH)
-                batch = {k: np.concatenate([v[start:stop], np.repeat(v[stop - 1 : stop], size - n)])
-                         for k, v in numeric.items()}
-                yield group, rows[start:stop], batch, n
+            yield group, idx[sel]
+
+
+def _padded_chunks(frame, rows, chunk_size, length):
+    """(target rows, numeric case fields padded with copies of the last case to
+    ``length(n)`` rows, n) for consecutive chunks of at most ``chunk_size`` of ``rows``."""
+    numeric = {k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS}
+    for start in range(0, len(rows), chunk_size):
+        stop = min(start + chunk_size, len(rows))
+        n = stop - start
+        yield rows[start:stop], {k: np.concatenate([v[start:stop], np.repeat(v[stop - 1:stop], length(n) - n)])
+                                 for k, v in numeric.items()}, n
 
 
 def default_threads() -> int:
@@ -301,11 +314,11 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
     width = settings.vector_width
     queue = queue_length(settings)
     jobs = []
-    for group, rows, _, _ in padded_batches(frame, len(frame), width=1):
+    for group, rows in case_groups(frame):
         # split a large group over the threads, each part in queues of at most chunk_size
         parts = max(1, min(threads, len(rows) // (16 * width)))
         per_part = min(chunk_size, queue, -(-len(rows) // parts))
-        jobs += [(group, chunk) for chunk in _chunks(frame, rows, per_part, queue)]
+        jobs += [(group, chunk) for chunk in _padded_chunks(frame, rows, per_part, lambda n: queue)]
     programs = {}
     for group, _ in jobs:  # compile in this thread, before any queue runs
         key = tuple(sorted(group.items()))
@@ -337,16 +350,6 @@ def simulate(cases, *, settings: SolverSettings | None = None, chunk_size: int =
     df.attrs["units"] = {**{f: u for f, u in _input_units().items()}, **OUTPUT_COLUMNS}
     df.attrs["lane_efficiency"] = lane_steps[0] / lane_steps[1] if lane_steps[1] else float("nan")
     return df
-
-
-def _chunks(frame, rows, size, queue):
-    """(target rows, numeric arrays padded to ``queue`` rows, n) for chunks of ``rows``."""
-    numeric = {k: frame.loc[rows, k].to_numpy(float) for k in NUMERIC_FIELDS}
-    for start in range(0, len(rows), size):
-        stop = min(start + size, len(rows))
-        n = stop - start
-        yield rows[start:stop], {k: np.concatenate([v[start:stop], np.repeat(v[stop - 1:stop], queue - n)])
-                                 for k, v in numeric.items()}, n
 
 
 def _input_units():
