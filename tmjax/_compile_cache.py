@@ -91,7 +91,9 @@ def compiled_program(name: str, key, fn, *arg_specs):
     """``jax.jit(fn)`` compiled for ``arg_specs`` (ShapeDtypeStructs), through the stored
     program of ``key`` where the cache is on. Returns a compiled callable."""
     directory = jax.config.jax_compilation_cache_dir
-    if not directory:
+    from ._registry import any_user_registrations
+
+    if not directory or any_user_registrations():  # user-bound names: no stored programs (tmjax._registry)
         return jax.jit(fn).lower(*arg_specs).compile()
     import jaxlib
 

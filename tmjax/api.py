@@ -30,7 +30,7 @@ from .solver.ensemble import block_map, serve_width, solve_queue
 from .solver.integrate import integrate
 from .solver.settings import STATUS_NAMES, SolverSettings, Status
 from .solver.stepper import Stepper
-from .wind_field import Tornado, wind_velocity
+from .fields import make_field
 
 __all__ = ["simulate", "trajectory", "OUTPUT_COLUMNS", "build_model"]
 
@@ -65,19 +65,10 @@ def build_model(params: dict, group: dict):
     """The trajectory model (SixDof or ThreeDof) and its initial state for one case.
 
     ``params`` holds the numeric case fields (SI; may be traced), ``group`` the static ones.
+    The wind field is the case's ``wind_field`` (default the report's near-ground tornado;
+    :func:`tmjax.fields.make_field`).
     """
-    tornado = Tornado(
-        vmax=params["vmax"],
-        r1=params["r1"],
-        utc=params["utc"],
-        vtc=params["vtc"],
-        xtc0=params["xtc0"],
-        ytc0=params["ytc0"],
-        latitude=params["latitude"],
-        nu0=params["nu0"],
-        alpha=params["alpha"],
-        beta=params["beta"],
-    )
+    tornado = make_field(group.get("wind_field", "report"), params, group)
     env = Environment(density=params["density"], gravity=params["gravity"])
     position = jnp.stack([0.0 * params["z0"], 0.0 * params["z0"], params["z0"]])
     velocity = jnp.stack([params["u0"], params["v0"], params["w0"]])
@@ -409,7 +400,7 @@ def trajectory(case, ts=None, *, settings: SolverSettings | None = None, n: int 
 
     def per_time(t, y):
         ref = model.reference_point(y)
-        wind = wind_velocity(ref.position, t, model.tornado)
+        wind = model.tornado.velocity(t, ref.position)
         rec = {"position": ref.position, "velocity": ref.velocity, "wind": wind}
         if isinstance(model, SixDof):
             aero, _ = model.loads(t, y)

@@ -70,7 +70,8 @@ from .constants import (
     RHO_AIR_REPORT,
 )
 from .dynamics import FORMULATIONS
-from .missiles import CG_CONSTRUCTIONS, catalogue
+from .fields import PROFILES, boundary_layer_defaults, field_names, preset_defaults, region_of
+from .missiles import CG_CONSTRUCTIONS, catalogue, missile_entry
 from .units import FOOT, MILE, MPH, UnitError, _show, to_si
 
 __all__ = ["Field", "FIELDS", "NUMERIC_FIELDS", "STRING_FIELDS", "CaseError", "normalise_cases",
@@ -103,6 +104,8 @@ _NAN = float("nan")
 
 #: Updraft aloft in the core over V_max allowed (module docstring, "Updraft rule").
 MAX_UPDRAFT_RATIO = 1.5
+
+_BL = boundary_layer_defaults()
 
 #: Every case column. Ranges are the validity ranges of the model as implemented
 #: (module docstring and README); the defaults are the report's Section IV-B4 base case for
@@ -154,13 +157,26 @@ FIELDS: tuple[Field, ...] = (
     Field("density", "density", RHO_AIR_REPORT, "kg/m^3", 0.3, 2.0,
           doc="air density (report: 0.0807223 lbm/ft^3)"),
     Field("gravity", "acceleration", G0, "m/s^2", 9.7, 9.9, doc="gravitational acceleration"),
+    Field("wind_field", "string", "report", "",
+          doc="report | rankine | uniform | rg1.76-I | rg1.76-II | rg1.76-III | a registered "
+              "name (tmjax.fields; docs/wind_fields_and_missiles.md)"),
+    Field("profile", "string", "none", "",
+          doc="boundary-layer factor of the Rankine fields: none | power | log"),
+    Field("profile_height", "length", _BL["profile_height"], "m", 0.0, 1000.0, True,
+          "height z_g above which the profile factor is 1 (Rankine fields)"),
+    Field("profile_exponent", "dimensionless", _BL["profile_exponent"], "-", 0.0, 1.0, True,
+          "exponent n of the power-law profile (z/z_g)^n"),
+    Field("roughness_length", "length", _BL["roughness_length"], "m", 0.0, 10.0, True,
+          "roughness length z_0 of the log-law profile (< profile_height)"),
 )
 
 FIELD_BY_NAME = {f.name: f for f in FIELDS}
 STRING_FIELDS = tuple(f.name for f in FIELDS if f.kind == "string")
 NUMERIC_FIELDS = tuple(f.name for f in FIELDS if f.kind != "string")
 #: Columns that define the compiled program (cases are grouped by them).
-GROUP_FIELDS = ("missile", "regime", "dof", "formulation", "cg_construction")
+GROUP_FIELDS = ("missile", "regime", "dof", "formulation", "cg_construction", "wind_field", "profile")
+#: Columns whose defaults a design-basis preset field sets (tmjax.fields.preset_defaults).
+PRESET_FIELDS = ("vmax", "r1", "utc", "vtc", "xtc0", "ytc0")
 
 _MISSING = object()  # a key absent from one row's dict: the column's default
 
@@ -302,6 +318,7 @@ def normalise_columns(columns: dict, n: int, *, label: str = "row",
     if n == 0:
         raise CaseError("cases: no rows")
     out = {}
+    columns = _with_preset_defaults(columns, n, label, offset)
     for field in FIELDS:
         values = columns.get(field.name)
         if values is None:
@@ -318,16 +335,52 @@ def normalise_columns(columns: dict, n: int, *, label: str = "row",
     return pd.DataFrame(out)
 
 
+def _with_preset_defaults(columns: dict, n: int, label: str, offset: int) -> dict:
+    """Rows whose ``wind_field`` is a design-basis preset (``rg1.76-I`` ...) take the preset's
+    values as the defaults of :data:`PRESET_FIELDS`: where such a column is left out, or a
+    row's dict lacks the key. Values given explicitly are kept."""
+    wf = columns.get("wind_field")
+    if wf is None:
+        return columns
+    if len(wf) != n:
+        raise CaseError(f"column 'wind_field': {len(wf)} values for {n} rows")
+    names = _convert_string(FIELD_BY_NAME["wind_field"], wf, label, offset)
+    presets = {i: preset_defaults(name) for i, name in enumerate(names) if region_of(name)}
+    if not presets:
+        return columns
+    columns = dict(columns)
+    for name in PRESET_FIELDS:
+        values = columns.get(name)
+        if values is None:
+            values = [_MISSING] * n
+        elif isinstance(values, np.ndarray):
+            continue  # a numeric column given for every row
+        values = list(values)
+        for i, defaults in presets.items():
+            if values[i] is _MISSING:
+                values[i] = defaults[name]
+        columns[name] = values
+    return columns
+
+
 def _first(mask: np.ndarray) -> int:
     return int(np.argmax(mask))
 
 
 def check_columns(cols: dict, n: int, *, label: str = "row", offset: int = 0) -> None:
     """Range and consistency checks of converted columns (SI arrays, string lists)."""
-    cat = catalogue()
     where = lambda i: _where(label, int(i) + offset)  # noqa: E731
+    for value in dict.fromkeys(cols["missile"]):
+        if isinstance(value, str) and value.endswith(".toml"):
+            try:
+                missile_entry(value)  # a missile file: registered under its path
+            except ValueError as exc:
+                i = cols["missile"].index(value)
+                raise CaseError(f"column 'missile', {where(i)}: {exc}") from None
+    cat = catalogue()
     checks = (("missile", sorted(cat)), ("formulation", list(FORMULATIONS)),
-              ("cg_construction", list(CG_CONSTRUCTIONS)))
+              ("cg_construction", list(CG_CONSTRUCTIONS)), ("wind_field", list(field_names())),
+              ("profile", list(PROFILES)))
     for name, valid in checks:
         for value in dict.fromkeys(cols[name]):
             if value not in valid:
@@ -361,17 +414,28 @@ def check_columns(cols: dict, n: int, *, label: str = "row", offset: int = 0) ->
             i = _first(~ok)
             raise CaseError(f"column {field.name!r}, {where(i)}: {v[i]} {field.unit} outside the "
                             f"allowed range {range_text(field)}")
+    bad = ~(cols["roughness_length"] < cols["profile_height"])
+    if bad.any():
+        i = _first(bad)
+        raise CaseError(f"columns 'roughness_length', 'profile_height', {where(i)}: z_0 = "
+                        f"{cols['roughness_length'][i]} m must be less than z_g = "
+                        f"{cols['profile_height'][i]} m (the log-law profile)")
     need_fp = (dof == 3) & np.isnan(cols["flight_parameter"])
     if need_fp.any():
         raise CaseError(f"column 'flight_parameter', {where(_first(need_fp))}: required for "
                         "dof = 3 (C_D A/m in m^2/kg)")
-    bad = cols["alpha"] >= cols["beta"]
+    # the eddy-viscosity checks concern the report's field only
+    report = np.asarray([w == "report" for w in cols["wind_field"]])
+    bad = report & (cols["alpha"] >= cols["beta"])
     if bad.any():
         i = _first(bad)
         raise CaseError(f"columns 'alpha', 'beta', {where(i)}: alpha = {cols['alpha'][i]} m must "
                         f"be less than beta = {cols['beta'][i]} m (the eddy viscosity must grow "
                         "from the ground up, Section I-B)")
-    ratio = updraft_ratio(cols["r1"], cols["latitude"], cols["nu0"], cols["alpha"], cols["beta"])
+    ratio = np.zeros(n)
+    if report.any():
+        ratio[report] = updraft_ratio(cols["r1"][report], cols["latitude"][report], cols["nu0"][report],
+                                      cols["alpha"][report], cols["beta"][report])
     bad = ~(ratio <= MAX_UPDRAFT_RATIO)
     if bad.any():
         i = _first(bad)

@@ -243,6 +243,23 @@ def _cmd_validate(args) -> int:
     return 0
 
 
+def _cmd_missiles(args) -> int:
+    """The missile catalogue (built-in and --file missiles) with dimensions, weight, tables."""
+    from .missiles import catalogue_table, load_missile_file
+    from .units import display_frame
+
+    _check_units(args)
+    for path in args.file or []:
+        load_missile_file(path)
+    df = catalogue_table()
+    cols = ["missile", "shape", "length", "diameter", "width", "thickness", "weight",
+            "reference_area", "tables"] + (["description"] if args.long else [])
+    shown = display_frame(df[cols], args.units, df.attrs["units"])
+    with __import__("pandas").option_context("display.width", 250, "display.max_colwidth", 90):
+        print(shown.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.4g}"))
+    return 0
+
+
 def _cmd_plot(args) -> int:
     from . import plots
 
@@ -347,6 +364,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default out/validation under the working directory)")
     p.add_argument("--tables", help="comma-separated subset, e.g. 4-3,4-11")
     p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("missiles", help="list the missile catalogue (dimensions, weight, tables)")
+    p.add_argument("--units", default="si", help="si (default) or english (ft, lb, ft^2)")
+    p.add_argument("--file", action="append", help="also load this missile file (TOML); repeatable")
+    p.add_argument("--long", action="store_true", help="add the descriptions")
+    p.set_defaults(func=_cmd_missiles)
 
     p = sub.add_parser("plot", help="figures: wind | car-sample | sweep")
     p.add_argument("what", choices=["wind", "car-sample", "sweep"])

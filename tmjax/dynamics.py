@@ -29,6 +29,11 @@ Three 6-DOF formulations are provided (docs/model.md §formulations):
     depend on the sign). ``"jpl1978-physical"`` keeps the report's structure with the
     physical sign, for comparison (``tmjax validate`` runs all three on the offset rows).
 
+The wind enters only through the :class:`tmjax.wind_field.WindField` interface of the
+model's ``tornado`` attribute (any field: the report's :class:`~tmjax.wind_field.Tornado`,
+the Rankine vortex, a user field; :mod:`tmjax.fields`): ``velocity(t, x)``,
+``discontinuity_distances(t, x)`` and ``kink_distances(t, x)``.
+
 They agree exactly when the CG offset is zero (tested). In all, the relative wind is
 taken at the reference point only (eq. II-5; docs/model.md §relative-wind): omega x r
 enters through the rate damping of eq. II-9, not through the static coefficients.
@@ -43,8 +48,8 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from .aerodynamics import aero_loads, kink_distances
-from .missiles import Body
+from .aerodynamics import AeroResult, aero_loads, kink_distances
+from .missiles import Body, SphereAero, sphere_drag_coefficient
 from .rigid_body import (
     euler_rigid_body,
     matvec,
@@ -53,7 +58,7 @@ from .rigid_body import (
     solve3,
     transpose_matvec,
 )
-from .wind_field import Tornado, discontinuity_distances, kink_heights, wind_velocity
+from .wind_field import WindField
 
 __all__ = [
     "Environment",
@@ -104,10 +109,40 @@ class Kinematics(eqx.Module):
     velocity: jnp.ndarray
 
 
-class SixDof(eqx.Module):
-    """The 6-DOF trajectory model: tornado + body + environment (eqs. II-5 .. II-19)."""
+def _at_least_one(distances):
+    """Signed distances with a constant +1 appended when there are none: the solver's and
+    the sensitivities' event logic then never sees an empty array (a constant distance
+    crosses nothing)."""
+    return distances if distances.shape[0] else jnp.ones(1)
 
-    tornado: Tornado
+
+def sphere_loads(aero: SphereAero, v_rel_body, *, density, area) -> AeroResult:
+    """Drag of a sphere along the relative wind, F = (rho/2) |v_rel| v_rel A C_D(Re), no
+    moment (the sphere's loads are independent of its attitude and spin; C_D of
+    :func:`tmjax.missiles.sphere_drag_coefficient`, Re = rho |v_rel| d / mu)."""
+    speed2 = jnp.sum(v_rel_body * v_rel_body)
+    moving = speed2 > 0.0
+    speed = jnp.where(moving, jnp.sqrt(jnp.where(moving, speed2, 1.0)), 0.0)
+    reynolds = density * speed * aero.diameter / aero.viscosity
+    cd = sphere_drag_coefficient(reynolds, aero)
+    zero = 0.0 * speed
+    return AeroResult(
+        force=0.5 * density * area * cd * speed * v_rel_body,
+        moment=jnp.zeros(3) * speed,
+        alpha=zero,
+        phi=zero,
+        coefficients=jnp.stack([cd, zero, zero, zero, zero, zero]),
+        airspeed=speed,
+    )
+
+
+class SixDof(eqx.Module):
+    """The 6-DOF trajectory model: wind field + body + environment (eqs. II-5 .. II-19).
+
+    ``tornado`` is any :class:`tmjax.wind_field.WindField` (the name is the report's).
+    """
+
+    tornado: WindField
     body: Body
     environment: Environment
     formulation: str = eqx.field(static=True, default="newton-euler")
@@ -153,27 +188,35 @@ class SixDof(eqx.Module):
 
     def discontinuities(self, t, state: RigidBodyState):
         """Signed distances of the reference point to the wind field's discontinuity surfaces."""
-        return discontinuity_distances(self.reference_point(state).position, t, self.tornado)
+        return _at_least_one(self.tornado.discontinuity_distances(t, self.reference_point(state).position))
 
     def kinks(self, t, state: RigidBodyState):
         """Signed distances to where the vector field is continuous but not smooth.
 
-        The wind's profile switch at z = alpha and the coefficient tables' nodes and folds
-        (:func:`tmjax.aerodynamics.kink_distances`).
+        The wind field's kinks (the report field's profile switch at z = alpha) and the
+        coefficient tables' nodes and folds (:func:`tmjax.aerodynamics.kink_distances`;
+        none for a sphere).
         """
+        ref = self.reference_point(state)
+        if isinstance(self.body.aero, SphereAero):
+            return _at_least_one(self.tornado.kink_distances(t, ref.position))
         T = rotation_matrix(state.quaternion)
         ref = self.reference_point(state)
-        wind = wind_velocity(ref.position, t, self.tornado)
+        wind = self.tornado.velocity(t, ref.position)
         v_rel_body = transpose_matvec(T, wind - ref.velocity)
-        return jnp.concatenate([kink_heights(ref.position, self.tornado), kink_distances(self.body.aero, v_rel_body)])
+        return jnp.concatenate([self.tornado.kink_distances(t, ref.position),
+                                kink_distances(self.body.aero, v_rel_body)])
 
     def loads(self, t, state: RigidBodyState):
         """Aerodynamic loads (body axes, about O) and the wind at O: (AeroResult, wind)."""
         T = rotation_matrix(state.quaternion)
         omega = self.angular_velocity(state)
         ref = self.reference_point(state)
-        wind = wind_velocity(ref.position, t, self.tornado)
+        wind = self.tornado.velocity(t, ref.position)
         v_rel_body = transpose_matvec(T, wind - ref.velocity)  # eq. II-5: air relative to the body
+        if isinstance(self.body.aero, SphereAero):
+            return sphere_loads(self.body.aero, v_rel_body, density=self.environment.density,
+                                area=self.body.area), wind
         aero = aero_loads(
             self.body.aero,
             v_rel_body,
@@ -215,7 +258,7 @@ class ThreeDof(eqx.Module):
     the same number per pound mass).
     """
 
-    tornado: Tornado
+    tornado: WindField
     flight_parameter: float
     environment: Environment
 
@@ -224,14 +267,14 @@ class ThreeDof(eqx.Module):
 
     def discontinuities(self, t, state: PointMassState):
         """Signed distances of the point mass to the wind field's discontinuity surfaces."""
-        return discontinuity_distances(state.position, t, self.tornado)
+        return _at_least_one(self.tornado.discontinuity_distances(t, state.position))
 
     def kinks(self, t, state: PointMassState):
-        """Signed distance to the wind's profile switch at z = alpha."""
-        return kink_heights(state.position, self.tornado)
+        """Signed distances to the wind field's kinks (report field: z = alpha)."""
+        return _at_least_one(self.tornado.kink_distances(t, state.position))
 
     def vector_field(self, t, state: PointMassState, args=None) -> PointMassState:
-        wind = wind_velocity(state.position, t, self.tornado)
+        wind = self.tornado.velocity(t, state.position)
         v_rel = wind - state.velocity
         speed = jnp.sqrt(jnp.sum(v_rel * v_rel) + 1e-300)
         drag = 0.5 * self.environment.density * self.flight_parameter * speed * v_rel

@@ -439,11 +439,11 @@ def case_sensitivities(params: dict, group: dict, settings: SolverSettings, wrt:
         """Jump of the tangents on a discontinuity surface g_j = 0 (point 2 of the module doc)."""
         y, dy = state
         ref = model.reference_point(y)
-        xc, yc = model.tornado.xtc0 + model.tornado.utc * t, model.tornado.ytc0 + model.tornado.vtc * t
-        radial = jnp.stack([ref.position[0] - xc, ref.position[1] - yc, 0.0 * xc])
-        radial = radial / jnp.sqrt(jnp.sum(radial**2) + 1e-300)
-        # evaluate f on each side of the surface: nudge the translated point radially
-        delta = 1e-7 * model.tornado.r1 * jnp.where(side_before, 1.0, -1.0)
+        # the surface's normal and the field's length scale (WindField.discontinuity_normal;
+        # the report's field: radial from the moving centre, r1)
+        radial, length = model.tornado.discontinuity_normal(t, ref.position, j)
+        # evaluate f on each side of the surface: nudge the translated point along the normal
+        delta = 1e-7 * length * jnp.where(side_before, 1.0, -1.0)
 
         def nudged(sign):
             return eqx.tree_at(lambda q: q.position, y, y.position + sign * delta * radial)

@@ -43,6 +43,7 @@ from .constants import (
 from .units import MILE, MPH
 
 __all__ = [
+    "WindField",
     "Tornado",
     "eddy_viscosity",
     "gamma",
@@ -61,8 +62,56 @@ __all__ = [
 ]
 
 
-class Tornado(eqx.Module):
+class WindField(eqx.Module):
+    """The interface every wind field implements (an ``eqx.Module``: a pytree whose array
+    leaves may be traced, batched and differentiated).
+
+    The equations of motion (:mod:`tmjax.dynamics`) call only these three methods, so any
+    field flies through the solver, :func:`tmjax.simulate`, :func:`tmjax.trajectory`,
+    sweeps, :mod:`tmjax.sensitivity` and :mod:`tmjax.worst_case` unchanged. Built-in
+    fields: :class:`Tornado` (the report's, default) and those of :mod:`tmjax.fields`
+    (Rankine vortex, uniform wind, user callables); docs/wind_fields_and_missiles.md.
+
+    Methods
+    -------
+    velocity(t, x) -> (3,)
+        Inertial wind vector [m/s] at time t [s] and position x (3,) [m] (x east, y north,
+        z up).
+    discontinuity_distances(t, x) -> (k,)
+        Signed distances [m] to the surfaces where the wind *jumps* (k may be 0). The
+        integrator stops on them and the sensitivities jump there; see
+        :meth:`discontinuity_normal`.
+    kink_distances(t, x) -> (m,)
+        Signed distances [m] to the surfaces where the wind is continuous but not smooth
+        (m may be 0); the solver lands its steps on them.
+    discontinuity_normal(t, x, j) -> ((3,), length)
+        Unit normal of jump surface j at x and a length scale of the field [m]: the
+        sensitivities evaluate the vector field on both sides by nudging the state
+        1e-7 x length along it. Default: the normalised position gradient of
+        ``discontinuity_distances(t, x)[j]`` and 1 m.
+    """
+
+    def velocity(self, t, x):
+        raise NotImplementedError(f"{type(self).__name__}.velocity(t, x) is not implemented")
+
+    def discontinuity_distances(self, t, x):
+        return jnp.zeros((0,), dtype=jnp.result_type(float))
+
+    def kink_distances(self, t, x):
+        return jnp.zeros((0,), dtype=jnp.result_type(float))
+
+    def discontinuity_normal(self, t, x, j):
+        grad = jax.grad(lambda p: self.discontinuity_distances(t, p)[j])(jnp.asarray(x))
+        return grad / jnp.sqrt(jnp.sum(grad * grad) + 1e-300), jnp.asarray(1.0)
+
+
+class Tornado(WindField):
     """Parameters of the moving near-ground tornado (a pytree; every field may be traced).
+
+    The report's field (Section II-B-1) behind the :class:`WindField` interface:
+    ``velocity`` is :func:`wind_velocity`, ``discontinuity_distances`` is
+    :func:`discontinuity_distances` (r = r1, r = r0), ``kink_distances`` is
+    :func:`kink_heights` (z = alpha).
 
     Attributes
     ----------
@@ -102,6 +151,25 @@ class Tornado(eqx.Module):
     beta: float = DEFAULT_BETA
     omega_earth: float = OMEGA_EARTH
     sqrt_psi: bool = eqx.field(static=True, default=False)
+
+    def velocity(self, t, x):
+        """:func:`wind_velocity` (eq. II-1 .. II-3 with the storm translation)."""
+        return wind_velocity(x, t, self)
+
+    def discontinuity_distances(self, t, x):
+        """:func:`discontinuity_distances`: (r - r1, r - r0) about the moving centre."""
+        return discontinuity_distances(x, t, self)
+
+    def kink_distances(self, t, x):
+        """:func:`kink_heights`: z - alpha (switch between the forms of eq. II-3)."""
+        return kink_heights(x, self)
+
+    def discontinuity_normal(self, t, x, j):
+        """Horizontal radial direction from the moving centre (both surfaces are vertical
+        cylinders about it) and the core radius r1."""
+        xc, yc = storm_centre(t, self)
+        radial = jnp.stack([x[0] - xc, x[1] - yc, 0.0 * xc])
+        return radial / jnp.sqrt(jnp.sum(radial**2) + 1e-300), self.r1
 
 
 def _safe_sqrt(x):
