@@ -178,9 +178,14 @@ def _gust(t, x, params):
     return field.velocity(t, x) + jnp.array([0.0, 0.0, 1.0]) * jnp.where(x[2] < 30.0, 5.0, 0.0)
 
 
+def _gust_jump(t, x, params):
+    """The jump surface of _gust: z = 30 m."""
+    return x[2:3] - 30.0
+
+
 def test_user_fields_registration_and_errors():
     register("test-swirl", Swirl)
-    register("test-gust", _gust, discontinuities=lambda t, x, p: x[2:3] - 30.0)
+    register("test-gust", _gust, discontinuities=_gust_jump)
     assert {"test-swirl", "test-gust"} <= set(field_names())
     with pytest.raises(ValueError, match="already registered"):
         register("test-swirl", UniformWind(u=1.0))
@@ -220,7 +225,7 @@ def test_every_path_on_every_field(name):
     from tmjax.sweep import expand_spec
     from tmjax.worst_case import worst_case, worst_case_spec
 
-    register("test-gust", _gust, discontinuities=lambda t, x, p: x[2:3] - 30.0)
+    register("test-gust", _gust, discontinuities=_gust_jump)
     case = {**PIPE3, **FIELD_CASES[name]}
     df = tmjax.simulate([case, {**case, "z0": 30.0}])
     assert (df["status"] == "ok").all() and (df["max_horizontal_speed"] > 5.0).all()

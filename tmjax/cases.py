@@ -37,7 +37,17 @@ density         [0.3, 2.0] kg/m^3   report 1.293 kg/m^3 (0 degC, 1 atm); 0.3 ~ 1
 gravity         [9.7, 9.9] m/s^2    Earth's surface gravity (9.78-9.83); report 9.80665
 z0              (0, 1000] m         report 3-131 ft; above ~1 km the near-ground field
                                     is no model of a tornado
+profile_height  (0, 1000] m         z_g of the Rankine fields' boundary-layer factor
+profile_exp..   (0, 1]              power-law exponent n (1 = linear, -> 0 = no profile)
+roughness_len.  (0, 10] m           log-law z_0, < profile_height (10 m: dense city)
 ==============  ==================  =====================================================
+
+**Wind fields** (column ``wind_field``, :mod:`tmjax.fields`, docs/wind_fields_and_missiles.md):
+``report`` (default), ``rankine`` (``vmax`` = V_rot, ``r1`` = r_max), ``uniform``,
+``rg1.76-I/II/III`` (presets: those rows take the region's V_rot, R_m and translational
+speed as the defaults of ``vmax``, ``r1``, ``utc``, ``vtc`` = 0, and start at r = R_m due
+south, ``xtc0`` = 0, ``ytc0`` = R_m; given columns win) and registered user fields. The
+alpha < beta and updraft checks below concern ``wind_field = "report"`` rows only.
 
 **Updraft rule** (cross-column, :func:`updraft_ratio`). The core updraft aloft implied by
 eq. II-3 is w = V_max * 2 * w_tilde(z -> infinity) (:func:`tmjax.wind_field.

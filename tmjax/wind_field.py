@@ -101,7 +101,11 @@ class WindField(eqx.Module):
         return jnp.zeros((0,), dtype=jnp.result_type(float))
 
     def discontinuity_normal(self, t, x, j):
-        grad = jax.grad(lambda p: self.discontinuity_distances(t, p)[j])(jnp.asarray(x))
+        x = jnp.asarray(x)
+        if jax.eval_shape(lambda p: self.discontinuity_distances(t, p), x).shape[0] == 0:
+            # no jump surface (the models' placeholder distance never crosses): unused
+            return jnp.array([0.0, 0.0, 1.0]), jnp.asarray(1.0)
+        grad = jax.grad(lambda p: self.discontinuity_distances(t, p)[j])(x)
         return grad / jnp.sqrt(jnp.sum(grad * grad) + 1e-300), jnp.asarray(1.0)
 
 
