@@ -112,16 +112,20 @@ def sphere_aero(diameter: float) -> SphereAero:
                       coefficients=tuple(float(d[k]) for k in keys))
 
 
+#: floor of the Reynolds number in :func:`sphere_drag_coefficient` (numerical, see there)
+_MIN_REYNOLDS = 1e-12
+
+
 def sphere_drag_coefficient(reynolds, aero: SphereAero):
     """C_D of a smooth sphere at Reynolds number Re (Morrison 2013, eq. 8.83; constants and
     source in ``tmjax/data/sphere_drag.toml``), fitted for Re < 1e6.
 
-    The Stokes term is returned as (24/Re) and must be multiplied by |v|^2 by the caller;
-    Re is floored at the smallest positive double so that a body at rest has finite (zero)
-    drag force: (rho/2) |v|^2 A 24/Re = 12 mu A |v| / d -> 0.
+    Re is floored at ``_MIN_REYNOLDS`` (1e-12): C_D stays finite for a body at rest (whose
+    drag force (rho/2) A C_D |v| v_rel is then 0), and the terms with negative powers of
+    Re do not overflow (a floor at the smallest double gives inf/inf).
     """
     stokes, a1, b1, p1, a2, b2, p2, p3, a3, b3 = aero.coefficients
-    re = jnp.maximum(reynolds, jnp.finfo(jnp.result_type(float)).tiny)
+    re = jnp.maximum(reynolds, _MIN_REYNOLDS)
     return (stokes / re + a1 * (re / b1) / (1.0 + (re / b1) ** p1)
             + a2 * (re / b2) ** p2 / (1.0 + (re / b2) ** p3) + a3 * (re / b3) / (1.0 + re / b3))
 
