@@ -2,8 +2,9 @@
 
 Compiling a 6-DOF trajectory program takes seconds to tens of seconds; JAX can keep the
 compiled executables on disk. tmjax enables this on import, in
-``$TMJAX_CACHE_DIR`` (default ``~/.cache/tmjax/jax``). Set ``TMJAX_CACHE_DIR=off`` to
-disable it. Dask/process workers each read the same directory.
+``$TMJAX_CACHE_DIR`` (default ``~/.cache/tmjax/jax``), in a subdirectory per CPU and
+jaxlib build (:func:`machine_tag`). Set ``TMJAX_CACHE_DIR=off`` to disable it.
+Dask/process workers on one machine read the same directory.
 """
 
 import functools
@@ -14,19 +15,46 @@ from pathlib import Path
 import jax
 
 
+def machine_tag() -> str:
+    """A short tag of this machine's CPU and jaxlib build.
+
+    XLA:CPU compiles for the host's instruction set, and JAX's cache key does not include
+    it: an executable compiled on one CPU and loaded on another (a home directory shared
+    by the nodes of a cluster, a cache carried to another machine) may crash the process
+    rather than raise. tmjax therefore keeps one cache per CPU model and feature set
+    (from ``/proc/cpuinfo`` where it exists) and jaxlib version.
+    """
+    import platform
+
+    import jaxlib
+
+    ident = [platform.machine(), platform.processor(), jaxlib.__version__]
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("model name", "flags", "Features", "CPU part")):
+                ident.append(line)
+                if len(ident) > 6:
+                    break
+    except OSError:
+        pass
+    return hashlib.sha256("\n".join(ident).encode()).hexdigest()[:12]
+
+
 def configure_compilation_cache() -> str | None:
-    """Point JAX's persistent cache at the tmjax cache directory; return it (None if off)."""
+    """Point JAX's persistent cache at the tmjax cache directory of this machine
+    (``$TMJAX_CACHE_DIR/<machine_tag>``); return it (None if off)."""
     setting = os.environ.get("TMJAX_CACHE_DIR", str(Path.home() / ".cache" / "tmjax" / "jax"))
     if setting.strip().lower() in ("", "0", "off", "none", "false"):
         return None
+    directory = Path(setting) / machine_tag()
     try:
-        Path(setting).mkdir(parents=True, exist_ok=True)
+        directory.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None
-    jax.config.update("jax_compilation_cache_dir", setting)
+    jax.config.update("jax_compilation_cache_dir", str(directory))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     _atomic_cache_writes()
-    return setting
+    return str(directory)
 
 
 def _atomic_cache_writes() -> None:
