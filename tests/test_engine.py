@@ -243,7 +243,9 @@ def test_maxima_are_true_maxima_of_the_continuous_solution():
     assert res["max_horizontal_speed"] == pytest.approx(hs, rel=1e-4)
     assert res["max_height"] == pytest.approx(hist["z"].max(), rel=1e-6)
     z = hist["z"].dropna()
-    assert 0.0 <= z.iloc[-1] < 0.05  # the run stops at the ground, not before or after
+    # the run stops at the ground, not before or after: the last row is the located impact
+    # (z = 0 to rounding, either sign), every earlier sample is above the ground
+    assert abs(z.iloc[-1]) < 1e-9 and (z.iloc[:-1] > 0.0).all()
 
 
 def test_statuses_and_failure_isolation():
