@@ -14,8 +14,15 @@ import pytest
 
 import tmjax
 from tmjax.cases import CaseError, normalise_cases
-from tmjax.missiles import (catalogue, catalogue_table, load_missile_file, make_body, nominal_mass,
-                            register, sphere_drag_coefficient)
+from tmjax.missiles import (
+    catalogue,
+    catalogue_table,
+    load_missile_file,
+    make_body,
+    nominal_mass,
+    register,
+    sphere_drag_coefficient,
+)
 from tmjax.units import FOOT, POUND_MASS
 
 INCH = FOOT / 12.0

@@ -16,9 +16,18 @@ import pytest
 import tmjax
 from tmjax.api import build_model
 from tmjax.cases import FIELDS, NUMERIC_FIELDS, CaseError, normalise_cases
-from tmjax.dynamics import PointMassState, ThreeDof
-from tmjax.fields import (RankineVortex, UniformWind, WindField, design_basis, field_names,
-                          make_field, profile_factor, rankine_tangential_speed, register)
+from tmjax.dynamics import ThreeDof
+from tmjax.fields import (
+    RankineVortex,
+    UniformWind,
+    WindField,
+    design_basis,
+    field_names,
+    make_field,
+    profile_factor,
+    rankine_tangential_speed,
+    register,
+)
 from tmjax.solver.integrate import integrate
 from tmjax.solver.settings import SolverSettings, Status
 from tmjax.units import FOOT, MPH
