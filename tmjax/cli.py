@@ -245,6 +245,8 @@ def _cmd_validate(args) -> int:
 
 def _cmd_missiles(args) -> int:
     """The missile catalogue (built-in and --file missiles) with dimensions, weight, tables."""
+    import pandas as pd
+
     from .missiles import catalogue_table, load_missile_file
     from .units import display_frame
 
@@ -255,7 +257,7 @@ def _cmd_missiles(args) -> int:
     cols = ["missile", "shape", "length", "diameter", "width", "thickness", "weight",
             "reference_area", "tables"] + (["description"] if args.long else [])
     shown = display_frame(df[cols], args.units, df.attrs["units"])
-    with __import__("pandas").option_context("display.width", 250, "display.max_colwidth", 90):
+    with pd.option_context("display.width", 250, "display.max_colwidth", 90):
         print(shown.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.4g}"))
     return 0
 

@@ -197,9 +197,8 @@ class SixDof(eqx.Module):
         coefficient tables' nodes and folds (:func:`tmjax.aerodynamics.kink_distances`;
         none for a sphere).
         """
-        ref = self.reference_point(state)
         if isinstance(self.body.aero, SphereAero):
-            return _at_least_one(self.tornado.kink_distances(t, ref.position))
+            return _at_least_one(self.tornado.kink_distances(t, self.reference_point(state).position))
         T = rotation_matrix(state.quaternion)
         ref = self.reference_point(state)
         wind = self.tornado.velocity(t, ref.position)
