@@ -39,7 +39,7 @@ import jax.numpy as jnp
 
 from . import _registry
 from .units import to_si
-from .wind_field import Tornado, WindField
+from .wind_field import Tornado, WindField, storm_centre
 
 __all__ = [
     "WindField",
@@ -187,7 +187,9 @@ class RankineVortex(WindField):
             raise ValueError(f"profile: {self.profile!r}; valid: {PROFILES}")
 
     def centre(self, t):
-        return self.xtc0 + self.utc * t, self.ytc0 + self.vtc * t
+        """Storm-centre position at t [m]: the same uniform translation as the report's
+        field (:func:`tmjax.wind_field.storm_centre`)."""
+        return storm_centre(t, self)
 
     def _offset(self, t, x):
         xc, yc = self.centre(t)
