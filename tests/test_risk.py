@@ -64,7 +64,10 @@ RELEASED = 4000.0 / 4200.0
 PROOF_FILE = Path(__file__).resolve().parents[1] / "sweeps" / "risk" / "proof.toml"
 
 
-def proof_raw(samples=512, rounds=2, allocation="proportional", seed=7) -> dict:
+def proof_raw(
+    samples=512, rounds=2, allocation="proportional", seed=7, offset_sampling=None
+) -> dict:
+    mc = {} if offset_sampling is None else {"offset_sampling": offset_sampling}
     return {
         "name": "proof",
         "seed": seed,
@@ -99,6 +102,7 @@ def proof_raw(samples=512, rounds=2, allocation="proportional", seed=7) -> dict:
             "max_rounds": rounds,
             "rel_error": 1e-3,
             "allocation": allocation,
+            **mc,
         },
     }
 
@@ -283,6 +287,10 @@ def test_layout_errors_name_the_key(raw, message):
             "lies inside a target",
         ),
         (lambda r: r["montecarlo"].update(monitor="silo"), "montecarlo.monitor"),
+        (
+            lambda r: r["montecarlo"].update(offset_sampling="gaussian"),
+            r"montecarlo.offset_sampling: 'gaussian'; valid: \['uniform', 'importance'\]",
+        ),
     ],
 )
 def test_scenario_errors_name_the_key(edit, message):
@@ -467,3 +475,129 @@ def test_worked_example_scenario_is_valid():
     assert s.layout.face_label(2, 0) == "north-east"  # the diesel building is rotated 30 deg
     assert s.strike_rate == pytest.approx(1e-10 * 8e3 * 1000.0)
     assert len(s.strata()) == 5 * 3 and s.strata()["weight"].sum() == pytest.approx(170.0)
+
+
+# -- importance sampling of the path offset ----------------------------------------------------
+def _hit_probabilities(reference) -> np.ndarray:
+    """P(hit | released) per stratum (intensity class x zone, the order of Scenario.strata) by
+    the quadrature of :func:`_exact_hits_per_strike`."""
+    v, _ = INTENSITY
+    out = []
+    for i in range(len(v) - 1):
+        V = np.linspace(v[i], v[i + 1], 4001)
+        for z, ((x0, x1), (y0, y1), _, _, _) in ZONES.items():
+            xh, xg = reference[z][0](V), reference[z][1](V)
+            lx = np.clip(np.minimum(30 - xh, x1) - np.maximum(20 - xg, x0), 0, None) / (x1 - x0)
+            ly = max(0.0, min(5.0, y1) - max(-5.0, y0)) / (y1 - y0)
+            h = V[1] - V[0]
+            simpson = h / 3 * (lx[0] + lx[-1] + 4 * lx[1:-1:2].sum() + 2 * lx[2:-1:2].sum())
+            out.append(ly * simpson / (v[i + 1] - v[i]))
+    return np.asarray(out)
+
+
+def _replicate(strata, n, reference, rng, reps, half_width, importance):
+    """Replications of the proof design from the reference's hit indicators: per replication
+    and stratum the sums S1 (likelihood ratios over the hits; the hit count for uniform
+    sampling) and S2 (their squares). Uniform: d ~ U[-W, W], released iff |p_y - d| < k r1.
+    Importance: d uniform over the releasing offsets, every sample released, ratio k r1 / W."""
+    radius = 2000.0  # k r1 [m]
+    s1, s2 = np.zeros((reps, len(strata))), np.zeros((reps, len(strata)))
+    for k, (_, st) in enumerate(strata.iterrows()):
+        (x0, x1), (y0, y1), _, _, _ = ZONES[st["zone"]]
+        V = rng.uniform(st["vmax_low"], st["vmax_high"], (reps, n[k]))
+        px, py = rng.uniform(x0, x1, V.shape), rng.uniform(y0, y1, V.shape)
+        xh, xg = reference[st["zone"]][0](V), reference[st["zone"]][1](V)
+        hit = (np.abs(py) <= 5.0) & (px + xg >= 20) & (px + xh <= 30)
+        if importance:
+            lr = radius / half_width
+        else:
+            lr = 1.0
+            hit &= np.abs(py - rng.uniform(-half_width, half_width, V.shape)) < radius
+        s1[:, k] = lr * hit.sum(axis=1)
+        s2[:, k] = lr**2 * hit.sum(axis=1)
+    return s1, s2
+
+
+def test_importance_sampled_offset_against_quadrature(proof, reference):
+    """The proof scenario with offset_sampling = "importance": every sample is released and
+    carries the likelihood ratio k r1 / W = 2000 / 2100; the estimate brackets the exact
+    value; every sample's verdict is the reference's (but for missed grazes, as in
+    test_proof_scenario_against_quadrature)."""
+    exact = _exact_hits_per_strike(reference)
+    res = run_risk(scenario_from_dict(proof_raw(offset_sampling="importance")), progress=False)
+    row = res.targets.set_index("target").loc["box"]
+    uni = proof.targets.set_index("target").loc["box"]
+    print(
+        f"importance: {row['hits_per_strike']:.5f} +- {row['sigma_per_strike']:.5f} "
+        f"(uniform {uni['hits_per_strike']:.5f} +- {uni['sigma_per_strike']:.5f}), "
+        f"exact {exact:.5f}"
+    )
+    assert row["low_per_strike"] <= exact <= row["high_per_strike"]
+    s = res.samples
+    assert len(s) == res.strata["samples"].sum() == proof.strata["samples"].sum()
+    assert (s["offset_weight"] == 2000.0 / 2100.0).all()
+    # heading 0: the track's normal is +y, so the release rule is |p_y - d| < k r1 = 2000 m
+    assert (np.abs(s["site_y"] - s["offset"]) < 2000.0).all() and s["offset"].abs().max() > 1900
+    pred = _predicted(s, reference)
+    got = np.where(s["target"] < 0, -1, np.where(s["face_name"] == "roof", 0, 1))
+    bad = np.flatnonzero(got != pred)
+    assert len(bad) <= 0.002 * len(s), bad
+    assert ((got[bad] == -1) & (pred[bad] >= 0)).all(), "a false hit, not a missed graze"
+    # the weighted estimate is the hits' sum of ratios over the samples, stratum by stratum
+    w = res.strata["weight"].to_numpy()
+    c = np.bincount(s.loc[s["target"] == 0, "stratum"], minlength=len(w))
+    lr = 2000.0 / 2100.0
+    e = estimate(w, res.strata["samples"], lr * c, squares=lr**2 * c, hits=c)
+    assert (e["estimate"], e["sigma"], e["hits"]) == pytest.approx(
+        (row["hits_per_strike"], row["sigma_per_strike"], row["hit_samples"]), rel=1e-12
+    )
+
+
+def test_importance_sampling_unbiased_coverage_and_gain(proof, reference):
+    """4000 replications of the importance-sampled design (reference hit indicators, the
+    proof's allocation): the mean is the exact value (within 4 standard errors of the mean),
+    the 95 % interval covers it at 0.95 +- 0.012 (3.5 binomial sigma), and the variance at
+    equal samples is below the uniform design's by the ratio that the per-stratum hit
+    probabilities predict, sum w^2 q p (1 - q p) / n over sum w^2 q^2 p (1 - p) / n
+    (q = 2 k r1 / 2W, the release probability), within 10 % (4000 replications estimate a
+    variance to ~2.2 %, 1 sigma). Measured for the proof's window W = 2100 m and a wide one,
+    W = 10.5 km (q = 0.19)."""
+    exact = _exact_hits_per_strike(reference)
+    strata = proof.strata
+    n = strata["samples"].to_numpy()
+    w = strata["weight"].to_numpy()
+    p_hit = _hit_probabilities(reference)
+    reps = 4000
+    rng = np.random.default_rng(1)
+    ratios = {}
+    for half_width in (2100.0, 10500.0):
+        results = {}
+        for importance in (False, True):
+            s1, s2 = _replicate(strata, n, reference, rng, reps, half_width, importance)
+            value = (w * s1 / n).sum(axis=1)
+            var_k = np.maximum(s2 - s1**2 / n, 0.0) / (n - 1)
+            sigma = np.sqrt((w**2 * var_k / n).sum(axis=1))
+            results[importance] = (value, sigma)
+        value, sigma = results[True]
+        lr = 2000.0 / half_width
+        one = estimate(w, n, s1[0], squares=s2[0], hits=s1[0] / lr, bound_scale=lr)
+        assert (one["estimate"], one["sigma"]) == pytest.approx((value[0], sigma[0]), rel=1e-12)
+        scale = 2100.0 / half_width  # E[H] of the wide window is the proof's times 2100 / W
+        assert abs(value.mean() - exact * scale) < 4 * value.std(ddof=1) / math.sqrt(reps)
+        cover = np.mean(np.abs(value - exact * scale) <= 1.959963984540054 * sigma)
+        assert abs(cover - 0.95) < 0.012, cover
+        u_value = results[False][0]
+        assert abs(u_value.mean() - exact * scale) < 4 * u_value.std(ddof=1) / math.sqrt(reps)
+        measured = u_value.var(ddof=1) / value.var(ddof=1)
+        q = lr
+        predicted = np.sum(w**2 * q * p_hit * (1 - q * p_hit) / n) / np.sum(
+            w**2 * q**2 * p_hit * (1 - p_hit) / n
+        )
+        print(
+            f"W = {half_width:g} m: IS mean {value.mean():.5f} (exact {exact * scale:.5f}), "
+            f"coverage {cover:.4f}, variance ratio uniform / IS at equal samples "
+            f"{measured:.3f} (predicted {predicted:.3f}), at equal flights {measured * q:.3f}"
+        )
+        assert measured == pytest.approx(predicted, rel=0.10)
+        ratios[half_width] = measured
+    assert ratios[2100.0] > 1.0 and ratios[10500.0] > 4.0

@@ -20,6 +20,14 @@ upper bounds of a binomial with no success (conservative).
 
 Per year: annual hit frequency = lambda L 2W E[H_T] (scenario "The model").
 
+Importance sampling of the path offset (``offset_sampling = "importance"``,
+:func:`tmjax.risk.scenario.sample_stratum`): each sample carries its likelihood ratio
+L = k r1 / W (column ``offset_weight``), and a stratum's hits are summed with it: the
+stratum mean is S1_k / n_k, S1_k = sum of L over its hits, with variance s_k^2 / n_k from
+the sample variance of the values L x hit (:func:`estimate`). Unbiased for any fixed
+allocation for the same reason as above: each value has the expectation of the uniform
+design's hit indicator (docs/risk.md, "Importance sampling of the path offset").
+
 Rounds and the stopping rule. Samples are drawn in rounds of ``samples_per_round``
 allocated to the strata (``proportional`` to w_k, ``equal``, or ``neyman``: the first
 round proportional, each later one proportional to w_k sigma_k estimated from the hits of
@@ -96,6 +104,7 @@ _KEEP = (
     "impact_time",
     "status",
     "missile",
+    "offset_weight",
 )
 
 
@@ -164,21 +173,39 @@ class RiskResult:
     converged: bool
 
 
-def estimate(weights, n, counts, z: float = Z95) -> dict:
-    """Stratified estimate of sum_k w_k p_k from counts c_k of n_k (module docstring)."""
+def estimate(
+    weights, n, counts, z: float = Z95, *, squares=None, hits=None, bound_scale=None
+) -> dict:
+    """Stratified estimate of sum_k w_k p_k from counts c_k of n_k (module docstring).
+
+    Importance-sampled strata (``squares`` given): ``counts`` are the sums S1_k of the
+    samples' likelihood ratios over the hits, ``squares`` the sums S2_k of their squares,
+    ``hits`` the hit counts; the stratum mean is S1_k / n_k (Owen 2013, sec. 9.1, the
+    importance sampling estimator) and its variance s_k^2 / n_k with the sample variance
+    s_k^2 = (S2_k - S1_k^2 / n_k) / (n_k - 1) (Cochran 1977, sec. 5.4, the estimated variance
+    of the stratified mean, finite-population factor 1). For 0/1 values (no weights) this is
+    p_k (1 - p_k) / (n_k - 1), the formula used without ``squares``. ``bound_scale``: the
+    largest likelihood ratio per stratum, scaling the zero-hit bound (a sample's value is at
+    most that times its hit indicator)."""
     w, n, c = (np.asarray(a, dtype=float) for a in (weights, n, counts))
     p = np.where(n > 0, c / np.maximum(n, 1), 0.0)
-    var = np.sum(w**2 * p * (1 - p) / np.maximum(n - 1, 1))
+    if squares is None:
+        var = np.sum(w**2 * p * (1 - p) / np.maximum(n - 1, 1))
+        hits = c
+    else:
+        s2 = np.maximum(np.asarray(squares, dtype=float) - c * p, 0.0) / np.maximum(n - 1, 1)
+        var = np.sum(w**2 * s2 / np.maximum(n, 1))
     value = float(np.sum(w * p))
     sigma = math.sqrt(var)
-    upper0 = float(np.sum(w * (1 - 0.05 ** (1 / np.maximum(n, 1)))))
+    scale = 1.0 if bound_scale is None else np.asarray(bound_scale, dtype=float)
+    upper0 = float(np.sum(w * scale * (1 - 0.05 ** (1 / np.maximum(n, 1)))))
     return {
         "estimate": value,
         "sigma": sigma,
         "low": max(0.0, value - z * sigma),
         "high": value + z * sigma,
         "rel_error": sigma / value if value > 0 else math.inf,
-        "hits": int(c.sum()),
+        "hits": int(np.sum(hits)),
         "upper_zero_hits": upper0,
     }
 
@@ -188,11 +215,24 @@ def _counts(samples: pd.DataFrame, strata: pd.DataFrame, mask) -> np.ndarray:
     return np.bincount(k, minlength=len(strata))[: len(strata)]
 
 
-def _target_table(samples, strata, n, layout: Layout, rate: float) -> tuple:
+def _estimate_where(samples, strata, n, mask, bound_scale=None) -> dict:
+    """:func:`estimate` of the samples selected by ``mask``: from hit counts, or from the
+    likelihood ratios (``offset_weight``) where the offset was importance-sampled."""
     w = strata["weight"].to_numpy(float)
+    counts = _counts(samples, strata, mask)
+    if "offset_weight" not in samples.columns:
+        return estimate(w, n, counts)
+    k = samples.loc[mask, "stratum"].to_numpy(int)
+    lr = samples.loc[mask, "offset_weight"].to_numpy(float)
+    s1 = np.bincount(k, weights=lr, minlength=len(strata))[: len(strata)]
+    s2 = np.bincount(k, weights=lr**2, minlength=len(strata))[: len(strata)]
+    return estimate(w, n, s1, squares=s2, hits=counts, bound_scale=bound_scale)
+
+
+def _target_table(samples, strata, n, layout: Layout, rate: float, bound_scale=None) -> tuple:
     rows, face_rows = [], []
     for t, name in enumerate(layout.names):
-        e = estimate(w, n, _counts(samples, strata, samples["target"] == t))
+        e = _estimate_where(samples, strata, n, samples["target"] == t, bound_scale)
         rows.append({"target": name, **_scaled(e, rate)})
         for f, label in enumerate(layout.targets[t].face_labels):
             mask = (samples["target"] == t) & (samples["face"] == f)
@@ -200,10 +240,10 @@ def _target_table(samples, strata, n, layout: Layout, rate: float) -> tuple:
                 {
                     "target": name,
                     "face": label,
-                    **_scaled(estimate(w, n, _counts(samples, strata, mask)), rate),
+                    **_scaled(_estimate_where(samples, strata, n, mask, bound_scale), rate),
                 }
             )
-    e = estimate(w, n, _counts(samples, strata, samples["target"] >= 0))
+    e = _estimate_where(samples, strata, n, samples["target"] >= 0, bound_scale)
     rows.append({"target": "(any)", **_scaled(e, rate)})
     return pd.DataFrame(rows), pd.DataFrame(face_rows)
 
@@ -224,19 +264,24 @@ def _scaled(e: dict, rate: float) -> dict:
 
 
 def exceedance(
-    samples: pd.DataFrame, strata: pd.DataFrame, n, layout: Layout, rate: float, points: int = 40
+    samples: pd.DataFrame,
+    strata: pd.DataFrame,
+    n,
+    layout: Layout,
+    rate: float,
+    points: int = 40,
+    bound_scale=None,
 ) -> pd.DataFrame:
     """Annual frequency of hits on each target with each :data:`QUANTITIES` above a
     threshold, on ``points`` thresholds from 0 to the largest value seen, with intervals."""
-    w = strata["weight"].to_numpy(float)
     rows = []
     for t, name in enumerate(layout.names):
         hits = samples[samples["target"] == t]
         for q, unit in QUANTITIES.items():
             top = float(hits[q].max()) if len(hits) else 0.0
             for x in np.linspace(0.0, top, points) if top > 0 else [0.0]:
-                e = estimate(
-                    w, n, _counts(samples, strata, (samples["target"] == t) & (samples[q] > x))
+                e = _estimate_where(
+                    samples, strata, n, (samples["target"] == t) & (samples[q] > x), bound_scale
                 )
                 rows.append(
                     {
@@ -253,12 +298,20 @@ def exceedance(
     return pd.DataFrame(rows)
 
 
-def neyman_share(weights, n, counts) -> np.ndarray:
+def neyman_share(weights, n, counts, *, squares=None, bound_scale=None) -> np.ndarray:
     """Neyman allocation w_k sigma_k (Cochran 1977, eq. 5.26) with sigma_k from the counts
     so far, smoothed as p_k = (c_k + 1/2) / (n_k + 1) so that a stratum without hits keeps
-    a share."""
-    p = (np.asarray(counts, dtype=float) + 0.5) / (np.asarray(n, dtype=float) + 1.0)
-    return np.asarray(weights, dtype=float) * np.sqrt(p * (1.0 - p))
+    a share. Importance-sampled strata (``squares``: :func:`estimate`): sigma_k^2 =
+    m2 - m1^2 of the likelihood-ratio values with the same half pseudo-hit, of value
+    ``bound_scale`` (the stratum's largest ratio), added to the sums."""
+    n1 = np.asarray(n, dtype=float) + 1.0
+    if squares is None:
+        p = (np.asarray(counts, dtype=float) + 0.5) / n1
+        return np.asarray(weights, dtype=float) * np.sqrt(p * (1.0 - p))
+    c = np.asarray(bound_scale, dtype=float)
+    m1 = (np.asarray(counts, dtype=float) + 0.5 * c) / n1
+    m2 = (np.asarray(squares, dtype=float) + 0.5 * c**2) / n1
+    return np.asarray(weights, dtype=float) * np.sqrt(np.maximum(m2 - m1**2, 0.0))
 
 
 def _round_frame(
@@ -297,7 +350,7 @@ def _run_round(
         c
         for c in released.columns
         if c in case_columns(released)
-        or c in ("site_x", "site_y", "stratum", "sample", "offset", "heading")
+        or c in ("site_x", "site_y", "stratum", "sample", "offset", "heading", "offset_weight")
     ]
     cols = list(dict.fromkeys(cols))
     released = released[cols]
@@ -316,7 +369,7 @@ def _run_round(
 
     space = RoundSpace(released)
     path = Path(out_dir) / "rounds" / f"round-{r:05d}.parquet"
-    spec = hashlib.sha256(f"{s!r}|round={r}".encode()).hexdigest()
+    spec = hashlib.sha256(f"{_spec_text(s)}|round={r}".encode()).hexdigest()
     return run_sweep(
         space,
         path,
@@ -330,6 +383,13 @@ def _run_round(
         chunk_function=partial(_risk_chunk, layout=s.layout),
         overwrite=not resume,
     )
+
+
+def _spec_text(s: Scenario) -> str:
+    """The scenario as the rounds' spec hash sees it: its repr, plus the options whose
+    defaults are left out of the repr (so that runs made before they existed resume)."""
+    extra = "" if s.offset_sampling == "uniform" else f"|offset_sampling={s.offset_sampling}"
+    return f"{s!r}{extra}"
 
 
 def run_risk(
@@ -360,10 +420,12 @@ def run_risk(
     )
     done = np.zeros(len(strata), dtype=int)
     counts = np.zeros(len(strata), dtype=int)  # hits of the monitored target per stratum
+    squares = None  # with importance sampling: sums of squared likelihood ratios of those hits
     rate = s.strike_rate
     w = strata["weight"].to_numpy(float)
     rounds = s.max_rounds if max_rounds is None else max_rounds
     monitor = None if s.monitor is None else s.layout.names.index(s.monitor)
+    scale = s.offset_weight_bound(strata)
     parts, history, converged = [], [], False
     bar = None
     if progress:
@@ -378,7 +440,8 @@ def run_risk(
     try:
         for r in range(rounds):
             if s.allocation == "neyman" and r > 0:
-                alloc = s.allocation_of(strata, s.samples_per_round, neyman_share(w, done, counts))
+                share = neyman_share(w, done, counts, squares=squares, bound_scale=scale)
+                alloc = s.allocation_of(strata, s.samples_per_round, share)
             frame = _round_frame(s, strata, done, alloc)
             done = done + alloc
             parts.append(
@@ -397,8 +460,13 @@ def run_risk(
             samples = pd.concat(parts, ignore_index=True)
             n = done
             mask = samples["target"] >= 0 if monitor is None else samples["target"] == monitor
-            counts = _counts(samples, strata, mask)
-            e = estimate(w, n, counts)
+            counts, squares = _counts(samples, strata, mask), None
+            if "offset_weight" in samples.columns:  # the ratios' sums (neyman_share)
+                k = samples.loc[mask, "stratum"].to_numpy(int)
+                lr = samples.loc[mask, "offset_weight"].to_numpy(float)
+                counts = np.bincount(k, weights=lr, minlength=len(strata))[: len(strata)]
+                squares = np.bincount(k, weights=lr**2, minlength=len(strata))[: len(strata)]
+            e = _estimate_where(samples, strata, n, mask, scale)
             history.append(
                 {
                     "round": r,
@@ -423,11 +491,12 @@ def run_risk(
             bar.close()
     samples = pd.concat(parts, ignore_index=True)
     if "target" not in samples or not len(samples):
-        samples = pd.DataFrame({c: pd.Series(dtype=float) for c in _KEEP}).assign(
+        keep = [c for c in _KEEP if c != "offset_weight" or s.offset_sampling != "uniform"]
+        samples = pd.DataFrame({c: pd.Series(dtype=float) for c in keep}).assign(
             target=pd.Series(dtype=int)
         )
     n = done
-    targets, faces = _target_table(samples, strata, n, s.layout, rate)
+    targets, faces = _target_table(samples, strata, n, s.layout, rate, scale)
     strata = strata.assign(
         samples=n,
         released=np.bincount(samples["stratum"].to_numpy(int), minlength=len(strata))[
@@ -437,7 +506,7 @@ def run_risk(
     result = RiskResult(
         targets=targets,
         faces=faces,
-        exceedance=exceedance(samples, strata, n, s.layout, rate),
+        exceedance=exceedance(samples, strata, n, s.layout, rate, bound_scale=scale),
         samples=samples,
         strata=strata,
         history=pd.DataFrame(history),

@@ -41,6 +41,7 @@ sampling of tornado x object x release.
     rel_error = 0.1                     # stop when the standard error / estimate <= this
     monitor = "reactor"                 # target whose estimate the stopping rule watches
     allocation = "proportional"         # proportional | equal | neyman (samples per stratum)
+    offset_sampling = "uniform"         # uniform | importance (path offset; docs/risk.md)
 
 Distributions (any value above that varies): a quantity (fixed), ``{ low, high }``
 (uniform), or ``{ values = [...], weights = [...] }`` (discrete; weights normalised).
@@ -67,6 +68,13 @@ Distributions (any value above that varies): a quantity (fixed), ``{ low, high }
   point of its zone, hits): one object is sampled per Monte Carlo sample, which estimates
   E[H] without bias; P(at least one hit per strike) <= E[H] (equal to first order for
   rare hits). The annual hit frequency is lambda L 2W E[H].
+* *Offset sampling* (``montecarlo.offset_sampling``): ``uniform`` (default) draws d
+  uniformly in [-W, W]; ``importance`` draws it, given the sample's object position p,
+  heading, r1 and k, uniformly over the offsets that release that object,
+  |p.n - d| < k r1, and weights the sample by the likelihood ratio
+  f(d)/g(d) = (1/2W) / (1/(2 k r1)) = k r1 / W (column ``offset_weight``); every such
+  sample is released. Unbiased because the hits vanish outside that window (docs/risk.md,
+  "Importance sampling of the path offset").
 """
 
 from __future__ import annotations
@@ -129,6 +137,9 @@ RANDOM_COLUMNS = (
 )
 #: Allocations of a round's samples to the strata (tmjax.risk.montecarlo)
 ALLOCATIONS = ("proportional", "equal", "neyman")
+#: Samplings of the path offset d: uniform in [-W, W] (f), or the importance proposal g,
+#: uniform over the offsets that release the sampled object (module docstring)
+OFFSET_SAMPLINGS = ("uniform", "importance")
 #: samples per counter-based random block
 RANDOM_BLOCK = 4096
 _TOP = {"name", "description", "seed", "hazard", "inventory", "targets", "solver", "montecarlo"}
@@ -335,11 +346,26 @@ class Scenario:
     min_hits: int
     monitor: str | None
     allocation: str
+    # repr=False: the default leaves the run's spec hash (tmjax.risk.montecarlo) as before
+    offset_sampling: str = field(default="uniform", repr=False)
 
     @property
     def strike_rate(self) -> float:
         """Tracks a year with |offset| <= W: lambda L 2W [1/yr]."""
         return self.occurrence_rate * self.path_length * 2.0 * self.offset_half_width
+
+    def offset_weight_bound(self, strata: pd.DataFrame) -> np.ndarray:
+        """Per stratum, the largest likelihood ratio a sample can carry (1 for uniform
+        sampling; max(k) max(r1) / W for importance sampling of the offset): the scale of the
+        zero-hit bound (tmjax.risk.montecarlo.estimate)."""
+        if self.offset_sampling == "uniform":
+            return np.ones(len(strata))
+        return np.asarray(
+            [
+                self.inventory[int(e)].release_radius.high * self.r1.high / self.offset_half_width
+                for e in strata["entry"]
+            ]
+        )
 
     @property
     def intensity_probabilities(self) -> np.ndarray:
@@ -545,11 +571,11 @@ def scenario_from_dict(raw: dict, *, base_dir=None) -> Scenario:
     mc = raw.get("montecarlo", {})
     if not isinstance(mc, dict):
         raise ScenarioError("[montecarlo]: expected a table")
-    unknown = sorted(set(mc) - set(_MC) - {"rel_error", "monitor", "allocation"})
+    named = {"rel_error", "monitor", "allocation", "offset_sampling"}
+    unknown = sorted(set(mc) - set(_MC) - named)
     if unknown:
         raise ScenarioError(
-            f"montecarlo: unknown key(s) {unknown}; valid: "
-            f"{sorted(set(_MC) | {'rel_error', 'monitor', 'allocation'})}"
+            f"montecarlo: unknown key(s) {unknown}; valid: {sorted(set(_MC) | named)}"
         )
     ints = {k: _int(mc.get(k, d), f"montecarlo.{k}", lo, hi) for k, (lo, hi, d) in _MC.items()}
     rel = mc.get("rel_error", 0.1)
@@ -562,6 +588,11 @@ def scenario_from_dict(raw: dict, *, base_dir=None) -> Scenario:
     if allocation not in ALLOCATIONS:
         raise ScenarioError(
             f"montecarlo.allocation: {_show(allocation)}; valid: {list(ALLOCATIONS)}"
+        )
+    offset_sampling = mc.get("offset_sampling", "uniform")
+    if offset_sampling not in OFFSET_SAMPLINGS:
+        raise ScenarioError(
+            f"montecarlo.offset_sampling: {_show(offset_sampling)}; valid: {list(OFFSET_SAMPLINGS)}"
         )
     scenario = Scenario(
         name=str(raw.get("name", "scenario")),
@@ -597,6 +628,7 @@ def scenario_from_dict(raw: dict, *, base_dir=None) -> Scenario:
         min_hits=ints["min_hits"],
         monitor=monitor,
         allocation=allocation,
+        offset_sampling=offset_sampling,
     )
     _check_coverage(scenario)
     check_cases(scenario)
@@ -655,14 +687,19 @@ def sample_stratum(s: Scenario, stratum: pd.Series, start: int, stop: int, u=Non
     r1 = s.r1.sample(u["r1"])
     speed = s.translation_speed.sample(u["translation_speed"])
     h = np.radians(s.heading.sample(u["heading"]))
-    d = s.offset_half_width * (2.0 * u["offset"] - 1.0)
     px = entry.x[0] + (entry.x[1] - entry.x[0]) * u["x"]
     py = entry.y[0] + (entry.y[1] - entry.y[0]) * u["y"]
     k = entry.release_radius.sample(u["release_radius"])
     ex, ey, nx, ny = np.cos(h), np.sin(h), -np.sin(h), np.cos(h)
-    lateral = px * nx + py * ny - d  # object's distance left of the track
     along = px * ex + py * ey
     radius = k * r1
+    if s.offset_sampling == "uniform":
+        d = s.offset_half_width * (2.0 * u["offset"] - 1.0)
+        lateral = px * nx + py * ny - d  # object's distance left of the track
+    else:  # importance: the offsets that release this object, likelihood ratio k r1 / W
+        lateral = radius * (2.0 * u["offset"] - 1.0)
+        d = px * nx + py * ny - lateral
+        weight = radius / s.offset_half_width
     released = np.abs(lateral) < radius
     lead = np.sqrt(np.maximum(radius**2 - lateral**2, 0.0))  # centre this far up-track
     cx, cy = d * nx + (along - lead) * ex, d * ny + (along - lead) * ey
@@ -682,6 +719,8 @@ def sample_stratum(s: Scenario, stratum: pd.Series, start: int, stop: int, u=Non
             "lateral": lateral,
         }
     )
+    if s.offset_sampling != "uniform":
+        frame["offset_weight"] = weight
     if s.wind_field == "uniform":  # the intensity is the wind speed (module docstring)
         frame["utc"], frame["vtc"] = vmax * ex, vmax * ey
     else:
