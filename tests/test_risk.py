@@ -36,7 +36,13 @@ from tmjax.cli import main
 from tmjax.constants import G0, RHO_AIR_REPORT
 from tmjax.risk import layout_from_dict
 from tmjax.risk.montecarlo import estimate, run_risk
-from tmjax.risk.scenario import ScenarioError, load_scenario, scenario_from_dict
+from tmjax.risk.scenario import (
+    ScenarioError,
+    case_columns,
+    load_scenario,
+    sample_stratum,
+    scenario_from_dict,
+)
 from tmjax.risk.targets import TargetError
 from tmjax.risk.targets import clearance as _clearance
 from tmjax.risk.targets import impact_record as _impact_record
@@ -601,3 +607,148 @@ def test_importance_sampling_unbiased_coverage_and_gain(proof, reference):
         assert measured == pytest.approx(predicted, rel=0.10)
         ratios[half_width] = measured
     assert ratios[2100.0] > 1.0 and ratios[10500.0] > 4.0
+
+
+# -- objects at rest: the lift-off model -------------------------------------------------------
+#: The at-rest scenario: a light plank (flat, broadside to the uniform wind along +x) whose
+#: on-ground lift equals its weight at V* = 40 m/s (tests/test_liftoff.py's closed form), in a
+#: yard 1-9 m west of a wall. Lift ~ V^2: below 30 m/s it carries at most 56 % of the weight
+#: (the plank may slide, it cannot lift); from 44 m/s at least 121 %: it lifts at once.
+REST_V_STAR = 40.0  # [m/s]
+REST_DENSITY = 1.2  # [kg/m^3]
+REST_T_MAX = 1.5  # [s] on the ground, then in flight (tests/test_liftoff.py's cases)
+
+
+def _plank_lift_mass() -> float:
+    """The plank mass [kg] whose weight the on-ground lift q A C_L carries at V*: C_L of the
+    flat plank broadside at the lowest ground table (C-20 increment, tmjax.ground_effect),
+    A the plank's reference area."""
+    from tmjax.ground_effect import COEFFICIENTS, ground_model
+    from tmjax.missiles import make_body
+
+    cl = np.asarray(ground_model("plank").increments)[-1, 0, -1][COEFFICIENTS.index("CL")]
+    area = float(make_body("plank").area)
+    return 0.5 * REST_DENSITY * REST_V_STAR**2 * area * float(cl) / G0
+
+
+def rest_raw(vmax, samples=32) -> dict:
+    raw = proof_raw(samples=samples, rounds=1)
+    raw["hazard"]["intensity"] = {
+        "vmax": [f"{v} m/s" for v in vmax],
+        "exceedance": [1.0, 0.0],
+    }
+    raw["inventory"] = [
+        {
+            "zone": "yard",
+            "missile": "plank",
+            "count": 10,
+            "x": ["-10 m", "-2 m"],
+            "y": ["-5 m", "5 m"],
+            "at_rest": True,
+            "case": {
+                "mass": _plank_lift_mass(),
+                "density": REST_DENSITY,
+                "friction": 2.0,
+                "t_max": REST_T_MAX,
+            },
+            "release": {"yaw": "90 deg"},
+        }
+    ]
+    wall = {"name": "wall", "centre": ["4 m", "0 m"], "size": ["10 m", "60 m", "10 m"]}
+    raw["targets"] = {"box": [wall]}
+    return raw
+
+
+@pytest.fixture(scope="module")
+def at_rest():
+    weak = scenario_from_dict(rest_raw((20.0, 30.0)))
+    strong = scenario_from_dict(rest_raw((44.0, 50.0)))
+    return {
+        "weak": (weak, run_risk(weak, progress=False)),
+        "strong": (strong, run_risk(strong, progress=False)),
+    }
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda e: e.update(at_rest="yes"), r"inventory\[0\] \(yard\).at_rest: 'yes'; valid: true"),
+        (
+            lambda e: e["release"].update(z0="2 m"),
+            r"release: \['z0'\] not allowed with at_rest = true",
+        ),
+        (
+            lambda e: e["case"].update(dof=3, ground_effect="off", flight_parameter=0.05),
+            r"inventory zone 'yard' \(plank\).*liftoff needs dof = 6",
+        ),
+        (
+            lambda e: (e.update(missile="rg176_sphere"), e["case"].update(ground_effect="off")),
+            "is a sphere; liftoff needs a cylinder, plank, box or car",
+        ),
+    ],
+)
+def test_at_rest_entry_errors_name_the_key(edit, message):
+    raw = rest_raw((20.0, 30.0))
+    edit(raw["inventory"][0])
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict(raw)
+
+
+def test_objects_at_rest_weak_tornado_lifts_nothing(at_rest):
+    """Below V*: every released plank stays on the ground (ground_status "no_liftoff"), none
+    is flown, no target is hit: the estimate is 0 with the conservative zero-hit bound."""
+    _, res = at_rest["weak"]
+    s = res.samples
+    assert len(s) > 0 and (s["ground_status"] == "no_liftoff").all()
+    assert (~s["lifted"].astype(bool)).all() and (s["target"] == -1).all()
+    assert (s["target_name"] == "(at rest)").all() and (s["status"] == "not_flown").all()
+    box = res.targets.set_index("target").loc["wall"]
+    assert box["hit_samples"] == 0 and box["hits_per_strike"] == 0.0
+    assert box["upper_zero_hits_per_year"] > 0.0
+
+
+def test_objects_at_rest_strong_tornado_lift_and_hit(at_rest):
+    """Above V*: every released plank lifts within 0.5 s (lift 1.2-1.6 W: 2 cm up at
+    (L - W)/m >= 0.2 g takes < 0.15 s), flies downwind from its lift-off point and either
+    strikes the wall's west face (at x = -1 m, below its 10 m roof) or lands short of it;
+    the estimate is the hit samples' share, inside its interval."""
+    _, res = at_rest["strong"]
+    s = res.samples
+    assert (s["ground_status"] == "liftoff").all() and s["lifted"].astype(bool).all()
+    assert (s["liftoff_time"] < 0.5).all() and (s["status"] == "ok").all()
+    hits = s[s["target"] == 0]
+    print(f"at rest, V 44-50 m/s: {len(s)} released, {len(hits)} hit the wall")
+    assert 0 < len(hits) < len(s)
+    assert (hits["face_name"] == "west").all()
+    assert np.allclose(hits["site_x_impact"], -1.0, atol=1e-6)
+    assert ((hits["z_impact"] >= 0.0) & (hits["z_impact"] <= 10.0)).all()
+    ground = s[s["target"] == -1]
+    assert (ground["site_x_impact"] < -1.0).all() and np.allclose(ground["z_impact"], 0, atol=1e-6)
+    box = res.targets.set_index("target").loc["wall"]
+    share = 10 * len(hits) / res.strata["samples"].sum()  # count 10 x hits / samples
+    assert box["hits_per_strike"] == pytest.approx(share, rel=1e-12)
+
+
+def test_objects_at_rest_fly_as_tmjax_liftoff_flies_them(at_rest):
+    """The restart from the lift-off state is tmjax.liftoff's: for samples that land short
+    of the wall (the risk flight ends on the ground, where its clearance is z), tmjax.liftoff
+    with its own flight gives the same impact point (from the rest position) and speed."""
+    from tmjax.liftoff import liftoff
+
+    scenario, res = at_rest["strong"]
+    s = res.samples
+    ground = s[s["target"] == -1].head(3)
+    assert len(ground) == 3
+    st = scenario.strata().iloc[0]
+    frame = sample_stratum(scenario, st, 0, int(res.strata["samples"].iloc[0]))
+    frame = frame.set_index("sample").loc[ground["sample"]]
+    ref = liftoff(frame[case_columns(frame)].reset_index(drop=True))
+    rest_x = ground["site_x"].to_numpy() - ground["ground_x"].to_numpy()  # the rest position
+    assert np.allclose(rest_x, frame["site_x"].to_numpy(), atol=1e-12)
+    assert (ref["status"] == "ok").all()
+    np.testing.assert_allclose(
+        ground["site_x_impact"].to_numpy() - rest_x, ref["x_impact"].to_numpy(), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        ground["impact_speed"].to_numpy(), ref["impact_speed"].to_numpy(), rtol=1e-6
+    )

@@ -105,7 +105,39 @@ _KEEP = (
     "status",
     "missile",
     "offset_weight",
+    "lifted",
+    "liftoff_time",
+    "ground_status",
+    "ground_x",
+    "ground_y",
+    "ground_max_speed",
 )
+#: Columns of the on-ground phase kept for objects at rest (tmjax.liftoff.LIFTOFF_COLUMNS)
+_GROUND_COLUMNS = (
+    "lifted",
+    "liftoff_time",
+    "ground_status",
+    "ground_x",
+    "ground_y",
+    "ground_max_speed",
+)
+#: The lift-off state's columns (tmjax.liftoff.LIFTOFF_COLUMNS) -> the restarted flight's
+#: case columns (tmjax.liftoff.liftoff's own restart)
+_RESTART = {
+    "liftoff_u": "u0",
+    "liftoff_v": "v0",
+    "liftoff_w": "w0",
+    "liftoff_yaw": "yaw",
+    "liftoff_pitch": "pitch",
+    "liftoff_roll": "roll",
+    "liftoff_p": "p0",
+    "liftoff_q": "q0",
+    "liftoff_r": "r0",
+}
+#: Floors of the restarted flight [s], [m]: t_max and the lift-off height are kept above
+#: these, the values tmjax.liftoff.liftoff's own restart uses
+_RESTART_T_MIN = 1e-3
+_RESTART_Z_MIN = 1e-6
 
 
 def _risk_chunk(frame, settings_kwargs, chunk_size, threads=1, *, layout: Layout):
@@ -346,6 +378,33 @@ def _run_round(
     released = frame[frame["released"]].reset_index(drop=True)
     if not len(released):
         return released.assign(target=pd.Series(dtype=int))
+    fly = partial(
+        _fly,
+        s,
+        out_dir=out_dir,
+        workers=workers,
+        chunk_size=chunk_size,
+        threads=threads,
+        resume=resume,
+        scheduler=scheduler,
+    )
+    if "at_rest" not in released.columns or not released["at_rest"].any():
+        return fly(released.drop(columns="at_rest", errors="ignore"), f"round-{r:05d}", r)
+    rest = released["at_rest"].to_numpy(bool)
+    parts = []
+    if (~rest).any():
+        parts.append(fly(released[~rest].drop(columns="at_rest"), f"round-{r:05d}", r))
+    lifted, stayed, ground = _ground_phase(s, released[rest].reset_index(drop=True))
+    if len(lifted):
+        out = fly(lifted, f"round-{r:05d}-lifted", r)
+        parts.append(out.merge(ground, on=["stratum", "sample"], how="left"))
+    parts.append(stayed)
+    return pd.concat([p for p in parts if len(p)], ignore_index=True)
+
+
+def _fly(s: Scenario, released, name: str, r: int, **run) -> pd.DataFrame:
+    """The flights of released samples to their first target or the ground: in memory, or
+    through :func:`tmjax.batch.run_sweep` into ``rounds/<name>.parquet``."""
     cols = [
         c
         for c in released.columns
@@ -356,39 +415,112 @@ def _run_round(
     released = released[cols]
     from ..solver.settings import SolverSettings
 
-    if out_dir is None:
+    if run["out_dir"] is None:
         out = simulate_targets(
             released,
             s.layout,
             settings=SolverSettings(**s.solver),
-            chunk_size=chunk_size,
-            threads=threads,
+            chunk_size=run["chunk_size"],
+            threads=run["threads"],
         )
         return out[[c for c in out.columns if c in _KEEP]]
     from ..batch import run_sweep
 
     space = RoundSpace(released)
-    path = Path(out_dir) / "rounds" / f"round-{r:05d}.parquet"
-    spec = hashlib.sha256(f"{_spec_text(s)}|round={r}".encode()).hexdigest()
+    path = Path(run["out_dir"]) / "rounds" / f"{name}.parquet"
+    lifted = "" if name == f"round-{r:05d}" else f"|{name}"
+    spec = hashlib.sha256(f"{_spec_text(s)}|round={r}{lifted}".encode()).hexdigest()
     return run_sweep(
         space,
         path,
         settings_kwargs=s.solver,
-        chunk_size=chunk_size,
-        workers=workers,
-        resume=resume,
-        scheduler=scheduler,
+        chunk_size=run["chunk_size"],
+        workers=run["workers"],
+        resume=run["resume"],
+        scheduler=run["scheduler"],
         progress=False,
         spec_sha256=spec,
         chunk_function=partial(_risk_chunk, layout=s.layout),
-        overwrite=not resume,
+        overwrite=not run["resume"],
     )
+
+
+def _ground_phase(s: Scenario, rows: pd.DataFrame) -> tuple:
+    """Objects at rest (scenario docstring, "Objects at rest"): the on-ground phase of
+    :func:`tmjax.liftoff.liftoff` (``flight=False``) for every released sample, then
+
+    * lifted: a flight case from the lift-off state, built as ``tmjax.liftoff`` restarts its
+      own flight (docs/ground_effect.md, section 3 "In flight"): height, velocity, Euler
+      angles and body rates at lift-off, the storm centre where it is at lift-off relative to
+      the lift-off point (x_tc0 + u_tc t_l - x_l, ...), t_max shortened by t_l; the release
+      point in site coordinates moved to the lift-off point;
+    * not lifted (``ground_status`` "no_liftoff"): not flown, no hit (target -1, names
+      "(at rest)"); a failed ground phase: target -2, "(failed)"; lifted with the lift-off
+      point inside a target's footprint (it slid into the target: not modelled): target -2,
+      ``ground_status`` "in_target".
+
+    Returns (flight cases, rows of the samples not flown, the ground columns of the flown
+    ones keyed by stratum and sample)."""
+    from ..liftoff import liftoff
+    from .targets import footprint_distance
+
+    cases = rows[case_columns(rows)]
+    g = liftoff(cases, flight=False)  # rows in the order given
+    lifted = g["lifted"].to_numpy(bool)
+    t_l = g["liftoff_time"].to_numpy(float)
+    x_l, y_l = g["liftoff_x"].to_numpy(float), g["liftoff_y"].to_numpy(float)
+    site_x = rows["site_x"].to_numpy(float) + np.where(lifted, x_l, 0.0)
+    site_y = rows["site_y"].to_numpy(float) + np.where(lifted, y_l, 0.0)
+    z_l = np.maximum(np.nan_to_num(g["liftoff_z"].to_numpy(float), nan=1.0), _RESTART_Z_MIN)
+    status = g["ground_status"].to_numpy(object).copy()
+    inside = lifted & (footprint_distance(s.layout, np.c_[site_x, site_y], z_l) <= 0.0)
+    status[inside] = "in_target"
+    flown = lifted & ~inside
+    meta = [
+        c
+        for c in ("stratum", "sample", "offset", "heading", "offset_weight", "vmax", "r1")
+        if c in rows.columns
+    ]
+    flight = g.loc[flown, [c for c in g.columns if c in FIELD_BY_NAME]].copy()
+    f = flown
+    flight["xtc0"] = flight["xtc0"].to_numpy() + flight["utc"].to_numpy() * t_l[f] - x_l[f]
+    flight["ytc0"] = flight["ytc0"].to_numpy() + flight["vtc"].to_numpy() * t_l[f] - y_l[f]
+    flight["t_max"] = np.maximum(flight["t_max"].to_numpy() - t_l[f], _RESTART_T_MIN)
+    for src, dst in _RESTART.items():
+        flight[dst] = g.loc[flown, src].to_numpy(float)
+    flight["z0"] = z_l[f]
+    flight["site_x"], flight["site_y"] = site_x[f], site_y[f]
+    for c in ("stratum", "sample", "offset", "heading", "offset_weight"):
+        if c in rows.columns:
+            flight[c] = rows.loc[flown, c].to_numpy()
+    ground = g.loc[flown, list(_GROUND_COLUMNS)].assign(
+        stratum=rows.loc[flown, "stratum"].to_numpy(), sample=rows.loc[flown, "sample"].to_numpy()
+    )
+    ground["ground_status"] = status[f]
+    stay = ~flown
+    failed = stay & ~np.isin(status, ["no_liftoff"])
+    stayed = rows.loc[stay, [*meta, "site_x", "site_y", "missile"]].copy()
+    stayed["z0"] = np.nan
+    stayed["target"] = np.where(failed[stay], -2, -1)
+    stayed["face"] = -1
+    stayed["target_name"] = np.where(failed[stay], "(failed)", "(at rest)")
+    stayed["face_name"] = stayed["target_name"]
+    stayed["status"] = "not_flown"
+    for c in _GROUND_COLUMNS:
+        stayed[c] = g.loc[stay, c].to_numpy()
+    stayed["ground_status"] = status[stay]
+    for c in _KEEP:  # the impact record of a sample not flown: NaN
+        if c not in stayed.columns and c != "offset_weight":
+            stayed[c] = np.nan
+    return flight.reset_index(drop=True), stayed.reset_index(drop=True), ground
 
 
 def _spec_text(s: Scenario) -> str:
     """The scenario as the rounds' spec hash sees it: its repr, plus the options whose
     defaults are left out of the repr (so that runs made before they existed resume)."""
     extra = "" if s.offset_sampling == "uniform" else f"|offset_sampling={s.offset_sampling}"
+    rest = [i for i, e in enumerate(s.inventory) if e.at_rest]
+    extra += f"|at_rest={rest}" if rest else ""
     return f"{s!r}{extra}"
 
 

@@ -30,6 +30,17 @@ sampling of tornado x object x release.
     z0 = { low = "0.5 m", high = "3 m" }
     yaw = { low = "0 deg", high = "360 deg" }
 
+    [[inventory]]
+    zone = "parking"
+    missile = "car"
+    count = 40
+    x = ["-200 m", "-100 m"]
+    y = ["0 m", "60 m"]
+    at_rest = true                      # lying on the ground: the lift-off model (tmjax.liftoff)
+    case = { friction = 0.5, t_max = "40 s" }
+    [inventory.release]                 # at rest: the attitude only (no z0, no velocities)
+    yaw = { low = "0 deg", high = "360 deg" }
+
     [targets]                           # the plant layout (tmjax.risk.targets)
     layout = "plant.toml"               # a file relative to this spec, or inline tables:
     # [[targets.box]] ...
@@ -75,6 +86,14 @@ Distributions (any value above that varies): a quantity (fixed), ``{ low, high }
   f(d)/g(d) = (1/2W) / (1/(2 k r1)) = k r1 / W (column ``offset_weight``); every such
   sample is released. Unbiased because the hits vanish outside that window (docs/risk.md,
   "Importance sampling of the path offset").
+* *Objects at rest* (``at_rest = true`` in an inventory entry): the objects lie on the
+  ground. A released sample (same release rule: the storm centre k r1 away) first runs the
+  on-ground phase of :func:`tmjax.liftoff.liftoff` (6-DOF body on the ground under its
+  loads, the ground reaction and friction; ground effect on unless the entry's case says
+  off) for up to the case's ``t_max``; an object that does not lift is not flown and
+  counts as no hit; one that lifts flies from its lift-off state (position, velocity,
+  attitude, rates, the storm where it is at lift-off) to its first target or the ground.
+  ``[inventory.release]`` then gives the attitude only (``yaw``, ``pitch``, ``roll``).
 """
 
 from __future__ import annotations
@@ -154,7 +173,13 @@ _HAZARD = {
     "heading",
     "case",
 }
-_ENTRY = {"zone", "missile", "count", "x", "y", "release_radius", "release", "case"}
+_ENTRY = {"zone", "missile", "count", "x", "y", "release_radius", "release", "case", "at_rest"}
+#: Release keys of an entry at rest (the attitude on the ground; tmjax.liftoff ignores the rest)
+AT_REST_RELEASE = ("yaw", "pitch", "roll")
+#: z0 [m] of the case rows of objects at rest: a placeholder inside tmjax.cases' range, which
+#: tmjax.liftoff replaces by the body's resting height (the footprint check tests the resting
+#: place at this height)
+AT_REST_Z0 = 0.01
 _MC = {
     "samples_per_round": (1, 10_000_000, 1024),
     "max_rounds": (1, 100_000, 8),
@@ -315,6 +340,8 @@ class Entry:
     release_radius: Dist
     release: dict
     case: dict = field(default_factory=dict)
+    # repr=False: the default leaves the run's spec hash (tmjax.risk.montecarlo) as before
+    at_rest: bool = field(default=False, repr=False)
 
     @property
     def label(self) -> str:
@@ -468,9 +495,20 @@ def _entry(raw, i: int) -> Entry:
     release = raw.get("release", {})
     if not isinstance(release, dict):
         raise ScenarioError(f"{where}.release: expected a table")
+    at_rest = raw.get("at_rest", False)
+    if not isinstance(at_rest, bool):
+        raise ScenarioError(f"{where}.at_rest: {_show(at_rest)}; valid: true, false")
     bad = sorted(set(release) - set(RELEASE_FIELDS))
     if bad:
         raise ScenarioError(f"{where}.release: unknown key(s) {bad}; valid: {list(RELEASE_FIELDS)}")
+    if at_rest:
+        bad = sorted(set(release) - set(AT_REST_RELEASE))
+        if bad:
+            raise ScenarioError(
+                f"{where}.release: {bad} not allowed with at_rest = true (an object at rest "
+                f"lies on the ground with zero velocity); valid: {list(AT_REST_RELEASE)}"
+            )
+        release = {**release, "z0": AT_REST_Z0}
     if "z0" not in release:
         raise ScenarioError(f"{where}.release: missing key 'z0' (release height)")
     dists = {}
@@ -490,6 +528,7 @@ def _entry(raw, i: int) -> Entry:
         ),
         release=dists,
         case=_fixed_case(raw.get("case", {}), f"{where}.case", _SET_BY_SCENARIO),
+        at_rest=at_rest,
     )
 
 
@@ -730,8 +769,13 @@ def sample_stratum(s: Scenario, stratum: pd.Series, start: int, stop: int, u=Non
         frame[name] = dist.sample(u[name])
     frame["missile"] = entry.missile
     frame["wind_field"] = s.wind_field
-    for name, value in {**s.hazard_case, **entry.case}.items():
+    case = {**s.hazard_case, **entry.case}
+    if entry.at_rest:  # tmjax.liftoff's default (docs/ground_effect.md)
+        case = {"ground_effect": "on", **case}
+    for name, value in case.items():
         frame[name] = [value] * n
+    if any(e.at_rest for e in s.inventory):
+        frame["at_rest"] = entry.at_rest
     return frame
 
 
@@ -759,6 +803,10 @@ def check_cases(s: Scenario, n: int = 256) -> None:
         )
         try:
             normalise_cases(frame[case_columns(frame)])
+            if entry.at_rest:  # a body lying on the ground, a field the restart is exact for
+                from ..liftoff import check_cases as check_liftoff
+
+                check_liftoff(frame[case_columns(frame)])
         except CaseError as exc:
             raise ScenarioError(f"{where}: {exc}") from None
         inside = (
