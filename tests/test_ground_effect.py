@@ -443,3 +443,137 @@ def test_forward_sensitivity_with_ground_effect():
     a, f = float(ad["d_range_d_pitch"].iloc[0]), float(fd["d_range_d_pitch"].iloc[0])
     assert abs(f) > 1e-4  # a derivative worth comparing (m/deg)
     assert abs(a - f) <= 1e-4 * abs(f)
+
+
+# -- kinks of the ground model declared to the solver (docs/ground_effect.md §4) --------
+
+
+def test_kinks_without_ground_effect_are_the_free_air_ones():
+    """With ground_effect off SixDof.kinks is, bit for bit, the wind field's kinks followed
+    by the free-air tables' (the list the solver had before the ground model's kinks were
+    declared: same values, same order, same length, so the same steps); with it on, that
+    list is the prefix and the ground model's distances follow."""
+    from tmjax.aerodynamics import kink_distances
+    from tmjax.rigid_body import transpose_matvec
+
+    for key in ("pipe12", "plank", "car"):
+        case = dict(missile=key, z0=0.5, pitch=5.0, yaw=30.0, roll=10.0, u0=3.0, w0=-1.0)
+        (m_off, y), (m_on, _) = (_model({**case, "ground_effect": g}) for g in ("off", "on"))
+        T = rotation_matrix(y.quaternion)
+        ref = m_off.reference_point(y)
+        wind = m_off.tornado.velocity(0.0, ref.position)
+        expected = np.concatenate(
+            [
+                np.asarray(m_off.tornado.kink_distances(0.0, ref.position)),
+                np.asarray(
+                    kink_distances(m_off.body.aero, transpose_matvec(T, wind - ref.velocity))
+                ),
+            ]
+        )
+        off, on = np.asarray(m_off.kinks(0.0, y)), np.asarray(m_on.kinks(0.0, y))
+        assert off.shape == expected.shape and np.array_equal(off, expected)
+        assert on.shape[0] > off.shape[0] and np.array_equal(on[: off.shape[0]], off)
+
+
+@functools.cache
+def _height_scan(key, rule, yaw, pitch, roll):
+    """Compiled z_O (n,) -> (increment F/(qA) inertial (n, 3), ground kink distances (n, s))
+    for one attitude in the horizontal wind _WIND."""
+    from tmjax.ground_effect import ground_kink_distances
+
+    ge = ground_model(key, None, rule)
+    body = make_body(key)
+    qa = 0.5 * RHO * float(_WIND @ _WIND) * body.area
+    T = rotation_matrix(quaternion_from_euler(*(jnp.asarray(float(a)) for a in (yaw, pitch, roll))))
+    wind = jnp.asarray(_WIND * np.array([1.0, 1.0, 0.0]))
+
+    @jax.jit
+    def run(zs):
+        def one(z):
+            pos = jnp.stack([0.0, 0.0, z])
+            g = ground_loads(ge, T, pos, wind, density=RHO, area=body.area, length=body.length)
+            k = ground_kink_distances(ge, T, pos, wind, declared_alpha=body.aero.alpha_deg)
+            return T @ g.force / qa, k
+
+        return jax.vmap(one)(zs)
+
+    return ge, run
+
+
+def _kinks_cover_slope_jumps(values, distances, spacing, *, jump=2e-2):
+    """Every slope jump of ``values`` along an evenly spaced scan (a second difference
+    above ``spacing`` x ``jump``: a slope jump gives ``spacing`` x its size; linear
+    interpolation gives rounding, the smoothstep in height at most ``spacing``^2 x 6
+    |Delta C| / (h_free - h_top)^2 < 3e-6 at spacing 1e-3 heights) lies where a declared
+    distance changes sign (at the sample or a neighbour); returns the number found."""
+    second = np.abs(values[2:] - 2.0 * values[1:-1] + values[:-2]).max(axis=1)
+    jumps = np.nonzero(second > jump * spacing)[0] + 1
+    sign = distances > 0.0
+    changes = np.any(sign[1:] != sign[:-1], axis=1)  # between sample i and i + 1
+    for i in jumps:
+        assert changes[i - 1] or changes[i], f"slope jump at sample {i} not declared"
+    return jumps.size
+
+
+@pytest.mark.parametrize(
+    "key, rule, attitude",
+    [
+        ("pipe12", "strip", (200.0, 0.0, 0.0)),
+        ("pipe12", "lowest", (200.0, 3.0, 0.0)),
+        ("pipe12", "mid", (200.0, 3.0, 0.0)),
+        ("plank", "strip", (230.0, 0.0, 40.0)),
+        ("car", "strip", (250.0, 0.0, 0.0)),
+    ],
+)
+def test_ground_kinks_are_declared_in_height(key, rule, attitude):
+    """Analytic: scanning the height of a body through the ground layer, every slope jump
+    of the increment (the measured heights of its series, Tables C-4 .. C-29, and the
+    lowest node, where the lowest table starts to hold) lies where one of
+    ground_kink_distances changes sign; level bodies with any rule and a tilted one with
+    the lowest and mid rules, whose heights are one number per attitude. Above h_free
+    no distance changes sign (the gated attitude ones stay positive)."""
+    ge, run = _height_scan(key, rule, *attitude)
+    dz = 1e-3 * ge.scale
+    tilt = ge.half_extent[0] * abs(np.sin(np.deg2rad(attitude[1])))  # mid: the centre's height
+    zs = np.arange(0.0, 4.0 * ge.scale, dz) + (0.0 if rule == "mid" else tilt)
+    zs = zs + (ge.half_extent[1] if ge.shape == "cylinder" else 0.6 * ge.half_extent[2])
+    force, dist = (np.asarray(a) for a in run(jnp.asarray(zs)))
+    found = _kinks_cover_slope_jumps(force, dist, dz / ge.scale)
+    assert found >= (0 if key == "car" else 2)  # the car's C-29 at h = 0 joins with zero slope
+    high = np.asarray(run(jnp.asarray(np.array([3.5, 10.0, 100.0]) * ge.scale + zs[-1]))[1])
+    assert np.all(high > 0.0)
+
+
+def test_ground_kinks_are_declared_in_roll():
+    """Analytic: rolling the plank about its long axis 0.1 widths above the ground (psi
+    fixed, so the free-air angle nodes do not move) crosses the ground tables' roll
+    blocks (phi 30, 60 deg), the fold where the width axis is level and the switches of
+    the lowest corner; every slope jump of the increment lies where a ground kink
+    distance changes sign."""
+    from tmjax.ground_effect import ground_kink_distances
+
+    ge = ground_model("plank")
+    body = make_body("plank")
+    wind = jnp.asarray(_WIND * np.array([1.0, 1.0, 0.0]))
+    qa = 0.5 * RHO * float(_WIND @ _WIND) * body.area
+
+    @jax.jit
+    def run(rolls, z):
+        def one(roll):
+            T = rotation_matrix(quaternion_from_euler(jnp.asarray(230.0), jnp.asarray(0.0), roll))
+            low = jnp.sum(jnp.abs(T[2]) * ge.half_extent)
+            pos = jnp.stack([0.0, 0.0, z + low])
+            g = ground_loads(ge, T, pos, wind, density=RHO, area=body.area, length=body.length)
+            k = ground_kink_distances(ge, T, pos, wind, declared_alpha=body.aero.alpha_deg)
+            return T @ g.force / qa, k
+
+        return jax.vmap(one)(rolls)
+
+    step = 0.01
+    rolls = jnp.asarray(np.arange(-100.0, 100.0, step))
+    force, dist = (np.asarray(a) for a in run(rolls, jnp.asarray(0.1 * ge.scale)))
+    # slope jumps of (Delta C / 30 deg) x 0.01 deg ~ 3e-5; smooth curvature ~ 1e-8 per step
+    found = _kinks_cover_slope_jumps(force, dist, step, jump=2e-4)
+    assert found >= 5  # phi 30, 60 on both sides of level, the level fold
+    _, high = run(rolls, jnp.asarray(3.0 * ge.scale))  # clear of the layer: nothing crosses
+    assert np.all(np.asarray(high) > 0.0)

@@ -50,7 +50,7 @@ import jax.numpy as jnp
 
 from .aerodynamics import AeroResult, aero_loads, kink_distances
 from .contact import Contact, contact_loads
-from .ground_effect import GroundEffect, ground_loads
+from .ground_effect import GroundEffect, ground_kink_distances, ground_loads
 from .missiles import Body, SphereAero, sphere_drag_coefficient
 from .rigid_body import (
     euler_rigid_body,
@@ -206,7 +206,10 @@ class SixDof(eqx.Module):
 
         The wind field's kinks (the report field's profile switch at z = alpha) and the
         coefficient tables' nodes and folds (:func:`tmjax.aerodynamics.kink_distances`;
-        none for a sphere).
+        none for a sphere); with ``ground`` (case column ``ground_effect = "on"``) also
+        the ground model's height and attitude nodes
+        (:func:`tmjax.ground_effect.ground_kink_distances`, appended after the free-air
+        ones; without ``ground`` the list is exactly the free-air one).
         """
         if isinstance(self.body.aero, SphereAero):
             return _at_least_one(
@@ -216,12 +219,21 @@ class SixDof(eqx.Module):
         ref = self.reference_point(state)
         wind = self.tornado.velocity(t, ref.position)
         v_rel_body = transpose_matvec(T, wind - ref.velocity)
-        return jnp.concatenate(
-            [
-                self.tornado.kink_distances(t, ref.position),
-                kink_distances(self.body.aero, v_rel_body),
-            ]
-        )
+        parts = [
+            self.tornado.kink_distances(t, ref.position),
+            kink_distances(self.body.aero, v_rel_body),
+        ]
+        if self.ground is not None:  # Appendix C ground-plane tables (tmjax.ground_effect)
+            parts.append(
+                ground_kink_distances(
+                    self.ground,
+                    T,
+                    ref.position,
+                    wind - ref.velocity,
+                    declared_alpha=self.body.aero.alpha_deg,
+                )
+            )
+        return jnp.concatenate(parts)
 
     def loads(self, t, state: RigidBodyState):
         """Aerodynamic loads (body axes, about O) and the wind at O: (AeroResult, wind)."""

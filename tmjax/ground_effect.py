@@ -54,7 +54,9 @@ joins free air with zero slope: a missile crosses h_free on nearly every descent
 a coefficient that is continuous with continuous slope there adds no kink to the vector
 field (the solver's and the sensitivities' error control see none); between the
 measured heights the interpolation has the same kinks as the report's linear table
-interpolation in angle.
+interpolation in angle. These nodes, the smoothstep's joins and the ground tables' attitude
+nodes are declared to the solver as kink surfaces (:func:`ground_kink_distances`, part of
+``SixDof.kinks`` with ground effect on; docs/ground_effect.md §4).
 """
 
 from __future__ import annotations
@@ -79,6 +81,7 @@ __all__ = [
     "ground_model",
     "ground_series",
     "ground_loads",
+    "ground_kink_distances",
     "clearance",
     "height_weight",
     "increment_coefficients",
@@ -545,6 +548,85 @@ def increment_coefficients(ge: GroundEffect, psi_deg, phi_deg, h, *, weights=Non
     if ge.phi_deg.shape[0] == 1:
         return per_block[0]
     return jax.vmap(lambda col: jnp.interp(phi_deg, ge.phi_deg, col))(per_block.T)
+
+
+def ground_kink_distances(ge: GroundEffect, T, position_O, v_rel_inertial, *, declared_alpha=None):
+    """Signed distances to where the increment of :func:`ground_loads` has a kink.
+
+    The ground model is continuous, but linear interpolation puts slope jumps at its nodes
+    (docs/ground_effect.md §4, "Kinks of the ground model"). Returned, in this order:
+
+    * **heights** (normalised by ``scale``): the height the rule reads minus each break
+      b_j = (measured heights of the series, Tables C-4 .. C-13, C-18 .. C-24, C-29;
+      then h_free, the smoothstep's end, Section III-C L1079). ``lowest``: the body's
+      lowest point (:func:`clearance`); ``mid``: the mid-length cross-section; ``strip``:
+      both ends of the strip, h_mid -+ |span|/2, where the integrand's nodes enter and
+      leave the body (the strip average's slope is continuous for a tilted body, its
+      curvature jumps there; for a level body both ends are the one height and the kink
+      is that of the tables). These distances are large far from the ground and cross
+      nothing there.
+    * **attitude** nodes of the ground tables not already declared by the free-air model
+      (:func:`tmjax.aerodynamics.kink_distances`): psi minus the angle nodes that are not
+      in ``declared_alpha`` (the free-air model's angle grid; none for the report's
+      missiles, whose ground series were put on the free-air grid), phi minus the interior
+      roll blocks (plank: 30, 60 deg), and the folds of the attitude and the clearance:
+      T_32 (the width axis level: the fold of phi = 90 - asin|T_32| and of the box's
+      lowest corner), T_33 (box), T_31 (``lowest`` rule: which end is the lowest point).
+      Each is **gated** by the height, g = max(a, h_low - h_free) with h_low the lowest
+      point's normalised clearance: above h_free, where the increment is zero, g > 0 and
+      crosses nothing (no step is cut for a kink that is not there); below, g = a. The
+      gate is continuous; its only other zero is h_low = h_free, itself a declared break.
+
+    Parameters
+    ----------
+    ge : GroundEffect;  T : (3, 3) body-to-inertial rotation (eq. II-13)
+    position_O : (3,) inertial position of the reference point [m]
+    v_rel_inertial : (3,) air velocity relative to the reference point, inertial [m/s]
+    declared_alpha : angle nodes [deg] already declared as kinks (``None``: none)
+    """
+    breaks = jnp.concatenate([jnp.asarray(ge.heights), jnp.array([ge.free_air_height])])
+    low = clearance(ge, position_O, T) / ge.scale
+    h_mid, span = section_clearance(ge, position_O, T)
+    h_mid, span = h_mid / ge.scale, span / ge.scale
+    if ge.height_rule == "lowest":
+        levels = [low]
+    elif ge.height_rule == "mid":
+        levels = [h_mid]
+    else:
+        half = 0.5 * jnp.abs(span)
+        levels = [h_mid - half, h_mid + half]
+    parts = [level - breaks for level in levels]
+    tz = T[2]
+    attitude = []
+    nodes = ge.alpha_deg[1:-1]
+    if _concrete(nodes) and declared_alpha is not None and _concrete(declared_alpha):
+        nodes = np.setdiff1d(np.asarray(nodes), np.asarray(declared_alpha))
+    # (traced grids, e.g. a model passed through eqx.filter_jit: all nodes; a node declared
+    # twice changes no step, the controller takes the nearest crossing)
+    if nodes.shape[0]:
+        X, _ = _unit(v_rel_inertial)
+        c = jnp.dot(T[:, 0], X)
+        psi = jnp.rad2deg(jnp.arctan2(jnp.sqrt(jnp.maximum(1.0 - c * c, 0.0) + 1e-300), jnp.abs(c)))
+        attitude.append(psi - nodes)
+    if ge.phi_deg.shape[0] > 2:
+        roll_t = jnp.rad2deg(jnp.arcsin(jnp.clip(jnp.abs(tz[1]), 0.0, 1.0)))
+        attitude.append((90.0 - roll_t) - ge.phi_deg[1:-1])
+    folds = []
+    if ge.shape == "box":  # the plank's roll fold and the lowest corner's switches
+        folds += [tz[1], tz[2]]
+    if ge.height_rule == "lowest":
+        folds.append(tz[0])
+    if folds:
+        attitude.append(jnp.stack(folds))
+    if attitude:
+        outside = low - ge.free_air_height
+        parts.append(jnp.maximum(jnp.concatenate(attitude), outside))
+    return jnp.concatenate(parts)
+
+
+def _concrete(a) -> bool:
+    """Whether ``a`` is a concrete array (not a tracer)."""
+    return not isinstance(a, jax.core.Tracer)
 
 
 def _unit(v):
