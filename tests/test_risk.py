@@ -294,6 +294,18 @@ def test_layout_errors_name_the_key(raw, message):
         ),
         (lambda r: r["montecarlo"].update(monitor="silo"), "montecarlo.monitor"),
         (
+            lambda r: r["montecarlo"].update(contact="corners"),
+            r"montecarlo.contact: 'corners'; valid: \['reference_point', 'body_bound'\]",
+        ),
+        (
+            lambda r: (
+                r["inventory"][0].update(x=["-40 m", "19 m"]),
+                r["inventory"][0]["release"].update(z0="5 m"),
+                r["montecarlo"].update(contact="body_bound"),
+            ),
+            r"zone 'A'.*lies within the body's bounding radius 2.292 m of a target",
+        ),
+        (
             lambda r: r["montecarlo"].update(offset_sampling="gaussian"),
             r"montecarlo.offset_sampling: 'gaussian'; valid: \['uniform', 'importance'\]",
         ),
@@ -304,6 +316,15 @@ def test_scenario_errors_name_the_key(edit, message):
     edit(raw)
     with pytest.raises(ScenarioError, match=message):
         scenario_from_dict(raw)
+
+
+def test_release_near_a_target_is_valid_for_the_reference_point():
+    """The release 1 m west of the box refused with contact = "body_bound" (above) is valid
+    for the reference point: the refusal is the bound's own rule."""
+    raw = proof_raw()
+    raw["inventory"][0].update(x=["-40 m", "19 m"])
+    raw["inventory"][0]["release"].update(z0="5 m")
+    assert scenario_from_dict(raw).contact == "reference_point"
 
 
 # -- the proof -----------------------------------------------------------------------------------
@@ -752,3 +773,122 @@ def test_objects_at_rest_fly_as_tmjax_liftoff_flies_them(at_rest):
     np.testing.assert_allclose(
         ground["impact_speed"].to_numpy(), ref["impact_speed"].to_numpy(), rtol=1e-6
     )
+
+
+# -- body extent: the upper bound -------------------------------------------------------------
+def _curve_levels(V, fp, z0, levels):
+    """X at the heights ``levels`` (descending from z0 to 0) of the point mass's curve in
+    the uniform wind V (SciPy DOP853, rtol 1e-11; the height falls monotonically)."""
+
+    def f(t, y):
+        rx, rz = V - y[2], -y[3]
+        k = 0.5 * RHO_AIR_REPORT * fp * math.hypot(rx, rz)
+        return [y[2], y[3], k * rx, k * rz - G0]
+
+    at_ground = lambda t, y: y[1]  # noqa: E731
+    at_ground.terminal = True
+    sol = solve_ivp(
+        f,
+        (0, 60),
+        [0.0, z0, 0.0, 0.0],
+        events=[at_ground],
+        rtol=1e-11,
+        atol=1e-11,
+        method="DOP853",
+        dense_output=True,
+    )
+    t = np.linspace(0.0, sol.t_events[0][0], 20001)
+    x, z = sol.sol(t)[:2]
+    return np.interp(levels, z[::-1], x[::-1])
+
+
+@pytest.fixture(scope="module")
+def curves():
+    """Per zone: the heights (801 levels) and a spline in V of X at each level."""
+    vs = np.linspace(INTENSITY[0][0], INTENSITY[0][-1], 101)
+    out = {}
+    for z, (_, _, z0, fp, _) in ZONES.items():
+        levels = np.linspace(z0, 0.0, 801)
+        xs = np.array([_curve_levels(v, fp, z0, levels) for v in vs])
+        out[z] = (levels, CubicSpline(vs, xs, axis=0))
+    return out
+
+
+def _segment_rectangle_distance(x, z, rect=(20.0, 30.0, 0.0, 8.0)) -> np.ndarray:
+    """Per row, the distance [m] of the polyline (x[i], z[i]) to the rectangle (0 if it
+    enters): the smallest of the vertices' distances and of the corners' distances to each
+    segment (a segment's nearest point to a convex polygon outside it is an end or the
+    foot of a corner)."""
+    x0, x1, z0, z1 = rect
+    dx = np.maximum(np.maximum(x0 - x, x - x1), 0.0)
+    dz = np.maximum(np.maximum(z0 - z, z - z1), 0.0)
+    best = np.hypot(dx, dz).min(axis=1)
+    ax, az, bx, bz = x[:, :-1], z[:, :-1], x[:, 1:], z[:, 1:]
+    ex, ez = bx - ax, bz - az
+    length2 = np.maximum(ex * ex + ez * ez, 1e-300)
+    for cx, cz in ((x0, z1), (x1, z1), (x0, z0), (x1, z0)):
+        s = np.clip(((cx - ax) * ex + (cz - az) * ez) / length2, 0.0, 1.0)
+        best = np.minimum(best, np.hypot(ax + s * ex - cx, az + s * ez - cz).min(axis=1))
+    return best
+
+
+IMPACT = ["site_x_impact", "site_y_impact", "z_impact"]
+
+
+def test_body_bound_inflates_targets_by_the_bounding_radius(proof, curves):
+    """montecarlo.contact = "body_bound" on the proof scenario: every target is inflated by
+    the pipe's bounding radius R = sqrt((L/2)^2 + (d/2)^2) = 2.2917 m (column target_margin),
+    i.e. O's contact with the box's Minkowski sum with a ball of radius R. The reference: a
+    sample hits iff its curve (independent SciPy integration) comes within
+    R' = sqrt(R^2 - (|p_y| - 5)^2) of the box's x-z rectangle (R' = R for |p_y| <= 5), the
+    section of that sum at y = p_y. Every verdict agrees but for missed grazes (a chord
+    through the inflated box shorter than half a step, as in the uncovered edges of
+    test_proof_scenario_against_quadrature), the impact point is R from the box, every
+    hit of the reference point is a hit here, and the estimate exceeds the reference
+    point's (the upper bound of docs/risk.md, "Body extent: the upper bound")."""
+    from tmjax.risk.scenario import body_radius
+
+    R = body_radius("pipe12")
+    assert R == pytest.approx(math.hypot(0.5 * 15 * 0.3048, 0.5 * 12.75 * 0.0254), rel=1e-12)
+    raw = proof_raw()
+    raw["montecarlo"]["contact"] = "body_bound"
+    res = run_risk(scenario_from_dict(raw), progress=False)
+    s = res.samples
+    assert (s["target_margin"] == R).all()
+    # the same samples as the reference-point run (same seed): a superset of its hits
+    both = proof.samples.merge(s, on=["stratum", "sample"], suffixes=("_o", "_r"))
+    assert len(both) == len(s) == len(proof.samples)
+    assert not ((both["target_o"] == 0) & (both["target_r"] != 0)).any()
+    # the reference verdict per sample
+    pred_gap = np.full(len(s), np.inf)  # (distance of the curve to the section) - R'
+    for z, (levels, spline) in curves.items():
+        sel = (s["z0"] == ZONES[z][2]).to_numpy()
+        xs = s.loc[sel, "site_x"].to_numpy()[:, None] + spline(s.loc[sel, "vmax"].to_numpy())
+        zs = np.broadcast_to(levels, xs.shape)
+        over = np.abs(s.loc[sel, "site_y"].to_numpy()) - 5.0
+        r_sec = np.sqrt(np.maximum(R**2 - np.maximum(over, 0.0) ** 2, 0.0))
+        gap = _segment_rectangle_distance(xs, zs) - r_sec
+        pred_gap[sel] = np.where(over < R, gap, np.inf)
+    got = (s["target"] == 0).to_numpy()
+    pred = pred_gap < 0.0
+    bad = np.flatnonzero(got != pred)
+    depth = -pred_gap[bad]
+    print(
+        f"body bound: {got.sum()} hits of {len(s)} (reference point: "
+        f"{(proof.samples['target'] == 0).sum()}), {len(bad)} disagreements, depths {depth}"
+    )
+    assert len(bad) <= 0.005 * len(s), bad
+    # a false hit only within the polyline's accuracy; a miss only for a shallow graze: a
+    # chord 2 sqrt(2 R' delta) through the rounded edge shorter than v dtmax / 2
+    assert (depth[got[bad]] > -1e-3).all(), "a false hit"
+    for i in bad[~got[bad]]:
+        chord_bound = 0.5 * float(s["max_speed"].iloc[i]) * 0.05  # dtmax = 0.05 s (default)
+        assert 2.0 * math.sqrt(2.0 * R * max(-pred_gap[i], 0.0)) < chord_bound, i
+    hits = s[s["target"] == 0]
+    layout = scenario_from_dict(raw).layout
+    d = [float(target_distances(layout, np.asarray(p))[0]) for p in hits[IMPACT].to_numpy()]
+    np.testing.assert_allclose(d, R, atol=1e-6)
+    assert set(hits["face_name"]) <= {"roof", "west", "north", "south"}
+    assert {"roof", "west"} <= set(hits["face_name"])
+    box, box_o = (r.targets.set_index("target").loc["box"] for r in (res, proof))
+    assert box["hits_per_strike"] > box_o["hits_per_strike"]

@@ -45,10 +45,15 @@ from ..rigid_body import rotation_matrix
 from ..solver.settings import STATUS_NAMES, SolverSettings, Status
 from .targets import Layout, clearance, impact_record
 
-__all__ = ["simulate_targets", "SITE_FIELDS", "TARGET_COLUMNS"]
+__all__ = ["simulate_targets", "SITE_FIELDS", "MARGIN_FIELD", "TARGET_COLUMNS"]
 
 #: Extra numeric case columns: the release point in site coordinates [m].
 SITE_FIELDS = ("site_x", "site_y")
+#: Optional extra case column [m]: every target inflated by this radius for the case (the
+#: body's bounding radius for the upper bound of docs/risk.md; 0, the default: the body
+#: reference point's contact, as without the column)
+MARGIN_FIELD = "target_margin"
+_EXTRA = (*SITE_FIELDS, MARGIN_FIELD)
 #: Output columns added to :data:`tmjax.OUTPUT_COLUMNS` and their units.
 TARGET_COLUMNS = {
     "target": "-",
@@ -83,8 +88,8 @@ def _clearance_event(layout: Layout):
     reference point to the ground and every target (min of z and the signed distances)."""
 
     def event(model, params):
-        site = _site(params)
-        return lambda y: clearance(layout, model.reference_point(y).position + site)
+        site, margin = _site(params), params[MARGIN_FIELD]
+        return lambda y: clearance(layout, model.reference_point(y).position + site, margin)
 
     return event
 
@@ -102,7 +107,7 @@ def _target_outputs(model, sol, params, group, layout):
     x = ref.position + _site(params)
     axis = rotation_matrix(sol.y_final.quaternion)[:, 0] if isinstance(model, SixDof) else None
     mass = _mass(model, params, group)
-    out.update(impact_record(layout, x, ref.velocity, axis, mass))
+    out.update(impact_record(layout, x, ref.velocity, axis, mass, params[MARGIN_FIELD]))
     out.update(
         site_x_impact=x[0],
         site_y_impact=x[1],
@@ -128,7 +133,7 @@ def _queue_program(group: dict, settings: SolverSettings, layout: Layout):
 
 @lru_cache(maxsize=32)
 def _compiled(group_items: tuple, settings: SolverSettings, queue: int, layout: Layout):
-    fields = NUMERIC_FIELDS + SITE_FIELDS
+    fields = NUMERIC_FIELDS + _EXTRA
     specs = (
         {k: jax.ShapeDtypeStruct((queue,), jnp.float64) for k in fields},
         jax.ShapeDtypeStruct((), jnp.int32),
@@ -156,8 +161,9 @@ def simulate_targets(
     ----------
     cases : DataFrame
         Case columns of :mod:`tmjax.cases` (validated as by :func:`tmjax.simulate`) plus
-        ``site_x``, ``site_y`` [m], the release point in site coordinates; other columns
-        are carried through.
+        ``site_x``, ``site_y`` [m], the release point in site coordinates, optionally
+        ``target_margin`` [m] (>= 0; default 0: :data:`MARGIN_FIELD`); other columns are
+        carried through.
     layout : :class:`tmjax.risk.targets.Layout`
     settings, chunk_size, threads, progress : as :func:`tmjax.simulate`
 
@@ -175,9 +181,14 @@ def simulate_targets(
             f"simulate_targets: missing column(s) {missing} (release point, site coordinates [m])"
         )
     site = {k: cases[k].to_numpy(float) for k in SITE_FIELDS}
+    site[MARGIN_FIELD] = (
+        cases[MARGIN_FIELD].to_numpy(float) if MARGIN_FIELD in cases else np.zeros(len(cases))
+    )
     for k, v in site.items():
         if not np.all(np.isfinite(v)):
             raise ValueError(f"column {k!r}: every value must be finite")
+    if np.any(site[MARGIN_FIELD] < 0.0):
+        raise ValueError(f"column {MARGIN_FIELD!r}: every value must be >= 0 m")
     case_cols = [c for c in cases.columns if c in _case_columns()]
     frame = normalise_cases(cases[case_cols].reset_index(drop=True))
     for k, v in site.items():
@@ -188,13 +199,13 @@ def simulate_targets(
     status = np.full(len(frame), Status.INVALID, dtype=int)
     width = settings.vector_width
     queue = queue_length(settings)
-    numeric = NUMERIC_FIELDS + SITE_FIELDS
+    numeric = NUMERIC_FIELDS + _EXTRA
     jobs = []
     for group, rows in case_groups(frame):
         parts = max(1, min(threads, len(rows) // (16 * width)))
         per_part = min(chunk_size, queue, -(-len(rows) // parts))
         for target, batch, n in _padded_chunks(frame, rows, per_part, lambda n: queue):
-            for k in SITE_FIELDS:
+            for k in _EXTRA:
                 v = frame.loc[target, k].to_numpy(float)
                 batch[k] = np.concatenate([v, np.repeat(v[-1:], queue - n)])
             jobs.append((group, (target, batch, n)))
@@ -233,7 +244,13 @@ def simulate_targets(
         "(failed)" if t == -2 else layout.face_label(t, f)
         for t, f in zip(df["target"], df["face"], strict=True)
     ]
-    df.attrs["units"] = {**OUTPUT_COLUMNS, **TARGET_COLUMNS, "site_x": "m", "site_y": "m"}
+    df.attrs["units"] = {
+        **OUTPUT_COLUMNS,
+        **TARGET_COLUMNS,
+        "site_x": "m",
+        "site_y": "m",
+        MARGIN_FIELD: "m",
+    }
     return df
 
 

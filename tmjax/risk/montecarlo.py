@@ -28,6 +28,11 @@ the sample variance of the values L x hit (:func:`estimate`). Unbiased for any f
 allocation for the same reason as above: each value has the expectation of the uniform
 design's hit indicator (docs/risk.md, "Importance sampling of the path offset").
 
+Objects at rest (``at_rest = true``) run the on-ground phase of :func:`tmjax.liftoff.liftoff`
+first, in this process (:func:`_ground_phase`); only those that lift are flown. With
+``contact = "body_bound"`` every flight's targets are inflated by the body's bounding
+radius (``target_margin``; the upper bound of docs/risk.md).
+
 Rounds and the stopping rule. Samples are drawn in rounds of ``samples_per_round``
 allocated to the strata (``proportional`` to w_k, ``equal``, or ``neyman``: the first
 round proportional, each later one proportional to w_k sigma_k estimated from the hits of
@@ -105,12 +110,24 @@ _KEEP = (
     "status",
     "missile",
     "offset_weight",
+    "target_margin",
     "lifted",
     "liftoff_time",
     "ground_status",
     "ground_x",
     "ground_y",
     "ground_max_speed",
+)
+#: Sample columns handed to the flights beside the case columns
+_CARRIED = (
+    "site_x",
+    "site_y",
+    "stratum",
+    "sample",
+    "offset",
+    "heading",
+    "offset_weight",
+    "target_margin",
 )
 #: Columns of the on-ground phase kept for objects at rest (tmjax.liftoff.LIFTOFF_COLUMNS)
 _GROUND_COLUMNS = (
@@ -405,12 +422,7 @@ def _run_round(
 def _fly(s: Scenario, released, name: str, r: int, **run) -> pd.DataFrame:
     """The flights of released samples to their first target or the ground: in memory, or
     through :func:`tmjax.batch.run_sweep` into ``rounds/<name>.parquet``."""
-    cols = [
-        c
-        for c in released.columns
-        if c in case_columns(released)
-        or c in ("site_x", "site_y", "stratum", "sample", "offset", "heading", "offset_weight")
-    ]
+    cols = [c for c in released.columns if c in case_columns(released) or c in _CARRIED]
     cols = list(dict.fromkeys(cols))
     released = released[cols]
     from ..solver.settings import SolverSettings
@@ -473,7 +485,8 @@ def _ground_phase(s: Scenario, rows: pd.DataFrame) -> tuple:
     site_y = rows["site_y"].to_numpy(float) + np.where(lifted, y_l, 0.0)
     z_l = np.maximum(np.nan_to_num(g["liftoff_z"].to_numpy(float), nan=1.0), _RESTART_Z_MIN)
     status = g["ground_status"].to_numpy(object).copy()
-    inside = lifted & (footprint_distance(s.layout, np.c_[site_x, site_y], z_l) <= 0.0)
+    margin = rows["target_margin"].to_numpy(float) if "target_margin" in rows else 0.0
+    inside = lifted & (footprint_distance(s.layout, np.c_[site_x, site_y], z_l) <= margin)
     status[inside] = "in_target"
     flown = lifted & ~inside
     meta = [
@@ -490,7 +503,7 @@ def _ground_phase(s: Scenario, rows: pd.DataFrame) -> tuple:
         flight[dst] = g.loc[flown, src].to_numpy(float)
     flight["z0"] = z_l[f]
     flight["site_x"], flight["site_y"] = site_x[f], site_y[f]
-    for c in ("stratum", "sample", "offset", "heading", "offset_weight"):
+    for c in ("stratum", "sample", "offset", "heading", "offset_weight", "target_margin"):
         if c in rows.columns:
             flight[c] = rows.loc[flown, c].to_numpy()
     ground = g.loc[flown, list(_GROUND_COLUMNS)].assign(
@@ -510,7 +523,7 @@ def _ground_phase(s: Scenario, rows: pd.DataFrame) -> tuple:
         stayed[c] = g.loc[stay, c].to_numpy()
     stayed["ground_status"] = status[stay]
     for c in _KEEP:  # the impact record of a sample not flown: NaN
-        if c not in stayed.columns and c != "offset_weight":
+        if c not in stayed.columns and c not in ("offset_weight", "target_margin"):
             stayed[c] = np.nan
     return flight.reset_index(drop=True), stayed.reset_index(drop=True), ground
 
@@ -521,6 +534,7 @@ def _spec_text(s: Scenario) -> str:
     extra = "" if s.offset_sampling == "uniform" else f"|offset_sampling={s.offset_sampling}"
     rest = [i for i, e in enumerate(s.inventory) if e.at_rest]
     extra += f"|at_rest={rest}" if rest else ""
+    extra += "" if s.contact == "reference_point" else f"|contact={s.contact}"
     return f"{s!r}{extra}"
 
 
@@ -624,6 +638,7 @@ def run_risk(
     samples = pd.concat(parts, ignore_index=True)
     if "target" not in samples or not len(samples):
         keep = [c for c in _KEEP if c != "offset_weight" or s.offset_sampling != "uniform"]
+        keep = [c for c in keep if c != "target_margin" or s.contact != "reference_point"]
         samples = pd.DataFrame({c: pd.Series(dtype=float) for c in keep}).assign(
             target=pd.Series(dtype=int)
         )

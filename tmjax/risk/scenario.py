@@ -53,6 +53,7 @@ sampling of tornado x object x release.
     monitor = "reactor"                 # target whose estimate the stopping rule watches
     allocation = "proportional"         # proportional | equal | neyman (samples per stratum)
     offset_sampling = "uniform"         # uniform | importance (path offset; docs/risk.md)
+    contact = "reference_point"         # reference_point | body_bound (targets inflated)
 
 Distributions (any value above that varies): a quantity (fixed), ``{ low, high }``
 (uniform), or ``{ values = [...], weights = [...] }`` (discrete; weights normalised).
@@ -86,6 +87,12 @@ Distributions (any value above that varies): a quantity (fixed), ``{ low, high }
   f(d)/g(d) = (1/2W) / (1/(2 k r1)) = k r1 / W (column ``offset_weight``); every such
   sample is released. Unbiased because the hits vanish outside that window (docs/risk.md,
   "Importance sampling of the path offset").
+* *Contact* (``montecarlo.contact``): ``reference_point`` (default) ends a flight at the
+  first contact of the body reference point O with a target (hits of small targets by the
+  body's extent are missed: a lower bound); ``body_bound`` inflates every target by the
+  sample's body bounding radius R (:func:`body_radius`; column ``target_margin``), so that
+  O's contact with an inflated target comes no later than any contact of the body: an upper
+  bound (docs/risk.md, "Body extent: the upper bound").
 * *Objects at rest* (``at_rest = true`` in an inventory entry): the objects lie on the
   ground. A released sample (same release rule: the storm centre k r1 away) first runs the
   on-ground phase of :func:`tmjax.liftoff.liftoff` (6-DOF body on the ground under its
@@ -159,6 +166,9 @@ ALLOCATIONS = ("proportional", "equal", "neyman")
 #: Samplings of the path offset d: uniform in [-W, W] (f), or the importance proposal g,
 #: uniform over the offsets that release the sampled object (module docstring)
 OFFSET_SAMPLINGS = ("uniform", "importance")
+#: Contacts with the targets: of the body reference point, or of it with every target
+#: inflated by the body's bounding radius (module docstring)
+CONTACTS = ("reference_point", "body_bound")
 #: samples per counter-based random block
 RANDOM_BLOCK = 4096
 _TOP = {"name", "description", "seed", "hazard", "inventory", "targets", "solver", "montecarlo"}
@@ -375,6 +385,7 @@ class Scenario:
     allocation: str
     # repr=False: the default leaves the run's spec hash (tmjax.risk.montecarlo) as before
     offset_sampling: str = field(default="uniform", repr=False)
+    contact: str = field(default="reference_point", repr=False)
 
     @property
     def strike_rate(self) -> float:
@@ -610,7 +621,7 @@ def scenario_from_dict(raw: dict, *, base_dir=None) -> Scenario:
     mc = raw.get("montecarlo", {})
     if not isinstance(mc, dict):
         raise ScenarioError("[montecarlo]: expected a table")
-    named = {"rel_error", "monitor", "allocation", "offset_sampling"}
+    named = {"rel_error", "monitor", "allocation", "offset_sampling", "contact"}
     unknown = sorted(set(mc) - set(_MC) - named)
     if unknown:
         raise ScenarioError(
@@ -633,6 +644,9 @@ def scenario_from_dict(raw: dict, *, base_dir=None) -> Scenario:
         raise ScenarioError(
             f"montecarlo.offset_sampling: {_show(offset_sampling)}; valid: {list(OFFSET_SAMPLINGS)}"
         )
+    contact = mc.get("contact", "reference_point")
+    if contact not in CONTACTS:
+        raise ScenarioError(f"montecarlo.contact: {_show(contact)}; valid: {list(CONTACTS)}")
     scenario = Scenario(
         name=str(raw.get("name", "scenario")),
         seed=seed,
@@ -668,6 +682,7 @@ def scenario_from_dict(raw: dict, *, base_dir=None) -> Scenario:
         monitor=monitor,
         allocation=allocation,
         offset_sampling=offset_sampling,
+        contact=contact,
     )
     _check_coverage(scenario)
     check_cases(scenario)
@@ -760,6 +775,8 @@ def sample_stratum(s: Scenario, stratum: pd.Series, start: int, stop: int, u=Non
     )
     if s.offset_sampling != "uniform":
         frame["offset_weight"] = weight
+    if s.contact == "body_bound":
+        frame["target_margin"] = body_radius(entry.missile)
     if s.wind_field == "uniform":  # the intensity is the wind speed (module docstring)
         frame["utc"], frame["vtc"] = vmax * ex, vmax * ey
     else:
@@ -777,6 +794,23 @@ def sample_stratum(s: Scenario, stratum: pd.Series, start: int, stop: int, u=Non
     if any(e.at_rest for e in s.inventory):
         frame["at_rest"] = entry.at_rest
     return frame
+
+
+def body_radius(missile: str) -> float:
+    """Bounding radius R [m] of a catalogue (or registered) missile about its body origin O,
+    the reference point: half the diagonal of the shape's bounding box, centred on O
+    (tmjax.missiles: the parts and the shape are placed about the body origin; the CG offset
+    moves the CG, not O). Cylinder: sqrt((L/2)^2 + (d/2)^2); plank, car (box L x w x t):
+    sqrt(L^2 + w^2 + t^2) / 2; sphere: d / 2. Every point of the body lies within R of O."""
+    from ..missiles import missile_entry
+
+    e = missile_entry(missile)
+    dim = {k: to_si(e[k], "length") for k in ("length", "diameter", "width", "thickness") if k in e}
+    if e["shape"] == "sphere":
+        return 0.5 * dim["diameter"]
+    if e["shape"] == "cylinder":
+        return math.hypot(0.5 * dim["length"], 0.5 * dim["diameter"])
+    return 0.5 * math.sqrt(dim["length"] ** 2 + dim["width"] ** 2 + dim["thickness"] ** 2)
 
 
 def case_columns(frame: pd.DataFrame) -> list:
@@ -809,17 +843,24 @@ def check_cases(s: Scenario, n: int = 256) -> None:
                 check_liftoff(frame[case_columns(frame)])
         except CaseError as exc:
             raise ScenarioError(f"{where}: {exc}") from None
+        margin = frame["target_margin"].to_numpy() if "target_margin" in frame else 0.0
         inside = (
             footprint_distance(
                 s.layout, frame[["site_x", "site_y"]].to_numpy(), frame["z0"].to_numpy()
             )
-            <= 0.0
+            <= margin
         )
         if inside.any():
             i = int(np.argmax(inside))
+            within = (
+                f"within the body's bounding radius {frame['target_margin'][i]:.4g} m of a "
+                "target (montecarlo.contact = 'body_bound')"
+                if s.contact == "body_bound"
+                else "inside a target"
+            )
             raise ScenarioError(
                 f"{where}: release point ({frame['site_x'][i]:.4g}, {frame['site_y'][i]:.4g}, "
-                f"{frame['z0'][i]:.4g}) m lies inside a target; zones and release "
+                f"{frame['z0'][i]:.4g}) m lies {within}; zones and release "
                 "heights must keep objects outside the targets"
             )
 

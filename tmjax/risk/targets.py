@@ -320,9 +320,15 @@ def target_distances(layout: Layout, x):
     )
 
 
-def clearance(layout: Layout, x):
-    """min(z, distance to every target) [m]: the height function of the event."""
-    return jnp.minimum(x[2], jnp.min(target_distances(layout, x)))
+def clearance(layout: Layout, x, margin=0.0):
+    """min(z, distance to every target - margin) [m]: the height function of the event.
+
+    ``margin`` [m] (>= 0) inflates every target by a ball of that radius (its signed distance
+    minus the radius is the exact distance to the Minkowski sum of a convex target and the
+    ball, outside it): with the body's bounding radius, the first contact of the body
+    reference point with the inflated targets comes no later than any contact of the body
+    itself (docs/risk.md, "Body extent: the upper bound"). 0: the reference point's contact."""
+    return jnp.minimum(x[2], jnp.min(target_distances(layout, x)) - margin)
 
 
 def _box_face(t: Target, x):
@@ -345,7 +351,7 @@ def _cylinder_face(t: Target, x):
     return jnp.where(roof, 1, 0), jnp.where(roof, jnp.array([0.0, 0.0, 1.0]), radial)
 
 
-def impact_record(layout: Layout, x, v, axis=None, mass=None) -> dict:
+def impact_record(layout: Layout, x, v, axis=None, mass=None, margin=0.0) -> dict:
     """What was hit and how, at the located impact (site position ``x`` [m], velocity
     ``v`` [m/s], optional body long axis ``axis`` (3,) (inertial unit vector) and mass
     [kg]).
@@ -356,9 +362,11 @@ def impact_record(layout: Layout, x, v, axis=None, mass=None) -> dict:
     (0 = head-on, 90 = grazing), axis_angle = angle between the body axis and the face
     normal folded to [0, 90] deg (0 = end-on, 90 = side-on; NaN without ``axis``),
     momentum = m |v| [kg m/s], normal_momentum = m v_n, kinetic_energy = m |v|^2 / 2 [J]
-    (translation of the reference point; NaN without ``mass``).
+    (translation of the reference point; NaN without ``mass``). ``margin``: as
+    :func:`clearance` (the target whose inflated distance is the smallest; its face is the
+    one whose slab is active at the point, its normal the face's).
     """
-    parts = jnp.concatenate([x[2:3], target_distances(layout, x)])
+    parts = jnp.concatenate([x[2:3], target_distances(layout, x) - margin])
     hit = jnp.argmin(parts)
     faces, normals = [jnp.asarray(0)], [jnp.array([0.0, 0.0, 1.0])]
     for t in layout.targets:
