@@ -16,8 +16,10 @@ in [20 - X_g, 30 - X_H] (X_H: drift when it descends through the roof height, X_
 ground); through the roof iff p_x + X_H >= 20, else through the west face. The
 probability is the overlap of that interval with the zone, exactly.
 
-One compiled program serves every test (3-DOF pipe12 in the uniform field, vector width
-8, the same settings).
+One compiled program serves every test but the at-rest ones (3-DOF pipe12 in the uniform
+field, vector width 8, the same settings); those add three (the plank's on-ground program of
+tmjax.liftoff, its 6-DOF target flight, and tmjax.simulate's 6-DOF flight for the
+cross-check against tmjax.liftoff).
 """
 
 from __future__ import annotations
