@@ -577,3 +577,72 @@ def test_ground_kinks_are_declared_in_roll():
     assert found >= 5  # phi 30, 60 on both sides of level, the level fold
     _, high = run(rolls, jnp.asarray(3.0 * ge.scale))  # clear of the layer: nothing crosses
     assert np.all(np.asarray(high) > 0.0)
+
+
+# -- the height rule as a case column (docs/ground_effect.md "h") ----------------------
+
+
+def test_height_rule_is_a_case_column():
+    """Each rule is selectable per case: the case column ``height_rule`` (default the data
+    file's ``strip``) reaches the model built for the row (tmjax.api.build_model through
+    the case groups), and a tilted pipe near the ground gets the loads of that rule
+    (its ground model is ground_model(..., height_rule=rule), the increment SixDof.loads
+    adds; the three differ for a pipe pitched 20 deg 1 m up); with ground effect off it
+    has no effect (no ground model)."""
+    from tmjax.api import case_groups
+
+    assert normalise_cases({})["height_rule"].iloc[0] == "strip"
+    base = dict(missile="pipe12", z0=1.0, yaw=200.0, pitch=20.0, u0=0.0, w0=0.0)
+    frame = normalise_cases(
+        [{**base, "ground_effect": "on", "height_rule": r} for r in HEIGHT_RULES]
+        + [{**base, "ground_effect": "off", "height_rule": "mid"}]
+    )
+    groups = [(g["height_rule"], g["ground_effect"], list(rows)) for g, rows in case_groups(frame)]
+    assert groups == [("strip", "on", [0]), ("mid", "on", [1]), ("lowest", "on", [2])] + [
+        ("mid", "off", [3])
+    ]
+    body = make_body("pipe12")
+    forces = []
+    for rule in HEIGHT_RULES:
+        model, y = _model({**base, "ground_effect": "on", "height_rule": rule})
+        assert model.ground.height_rule == rule
+        assert model.ground is ground_model("pipe12", None, rule)  # what SixDof.loads adds
+        T = rotation_matrix(y.quaternion)
+        ref = model.reference_point(y)
+        wind = model.tornado.velocity(0.0, ref.position)
+        direct = _ground_loads(
+            model.ground,
+            T,
+            ref.position,
+            wind - ref.velocity,
+            density=model.environment.density,
+            area=body.area,
+            length=body.length,
+        )
+        forces.append(np.asarray(direct.force))
+    assert np.abs(forces[0] - forces[2]).max() > 1e-2 * np.abs(forces[2]).max()
+    assert np.abs(forces[0] - forces[1]).max() > 1e-2 * np.abs(forces[0]).max()
+    assert _model({**base, "height_rule": "lowest"})[0].ground is None  # ground effect off
+
+
+def test_bad_height_rule_is_refused_before_compute(tmp_path, capsys):
+    """An invalid height_rule is a CaseError naming the column and the allowed values, from
+    the case table (normalise_cases, simulate, liftoff) and from a sweep spec (tmjax sweep
+    exits 2 with that message before anything is compiled or written)."""
+    import tmjax
+    from tmjax.cli import main
+    from tmjax.liftoff import check_cases
+
+    match = r"column 'height_rule', row 1: unknown height_rule 'bottom'; valid: \['strip', 'mid'"
+    rows = [{"ground_effect": "on"}, {"ground_effect": "on", "height_rule": "bottom"}]
+    for run in (normalise_cases, tmjax.simulate, check_cases):
+        with pytest.raises(CaseError, match=match):
+            run(rows)
+    with pytest.raises(CaseError, match="height_rule.*expected a string"):
+        normalise_cases({"height_rule": 1.0})
+    spec = tmp_path / "bad.toml"
+    spec.write_text('[base]\nground_effect = "on"\nheight_rule = "Strip"\n')
+    assert main(["sweep", str(spec), "-o", str(tmp_path / "out.parquet")]) == 2
+    err = capsys.readouterr().err
+    assert "height_rule" in err and "'strip', 'mid', 'lowest'" in err
+    assert not (tmp_path / "out.parquet").exists()

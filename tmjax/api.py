@@ -85,8 +85,8 @@ def build_model(params: dict, group: dict):
         regime=group["regime"] or None,
         cg_construction=group["cg_construction"],
     )
-    ground = (
-        ground_model(group["missile"], group["regime"] or None)
+    ground = (  # case columns ground_effect, height_rule (docs/ground_effect.md)
+        ground_model(group["missile"], group["regime"] or None, group.get("height_rule"))
         if group.get("ground_effect", "off") == "on"
         else None
     )

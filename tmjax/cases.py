@@ -51,6 +51,13 @@ speed as the defaults of ``vmax``, ``r1``, ``utc``, ``vtc`` = 0, and start at r 
 south, ``xtc0`` = 0, ``ytc0`` = R_m; given columns win) and registered user fields. The
 alpha < beta and updraft checks below concern ``wind_field = "report"`` rows only.
 
+**Ground effect** (columns ``ground_effect``, ``height_rule``; docs/ground_effect.md):
+``ground_effect = "on"`` adds the report's ground-plane tables (Appendix C) to the free-air
+coefficients (6-DOF cylinders, plank and car only); ``height_rule`` (``strip`` default,
+``mid``, ``lowest``; :data:`tmjax.ground_effect.HEIGHT_RULES`) says how a body tilted to
+the ground reads their heights. Both define the compiled program (:data:`GROUP_FIELDS`);
+``height_rule`` is validated on every row and has no effect where ground effect is off.
+
 **Updraft rule** (cross-column, :func:`updraft_ratio`). The core updraft aloft implied by
 eq. II-3 is w = V_max * 2 * w_tilde(z -> infinity) (:func:`tmjax.wind_field.
 vertical_profile`, evaluated here); w_tilde grows without bound with nu0 / (r1 sqrt(sin
@@ -83,7 +90,12 @@ from .constants import (
 )
 from .dynamics import FORMULATIONS
 from .fields import PROFILES, boundary_layer_defaults, field_names, preset_defaults, region_of
-from .ground_effect import GROUND_EFFECT_MODES, supports_ground_effect
+from .ground_effect import (
+    GROUND_EFFECT_MODES,
+    HEIGHT_RULES,
+    default_height_rule,
+    supports_ground_effect,
+)
 from .missiles import CG_CONSTRUCTIONS, catalogue, missile_entry
 from .units import FOOT, MILE, MPH, UnitError, _show, to_si
 
@@ -306,6 +318,15 @@ FIELDS: tuple[Field, ...] = (
         doc="off | on: height-dependent coefficients from the report's ground-plane tables "
         "(tmjax.ground_effect; docs/ground_effect.md); off = the report's free-air model",
     ),
+    Field(
+        "height_rule",
+        "string",
+        default_height_rule(),
+        "",
+        doc="strip | mid | lowest: the height of a body tilted to the ground in the "
+        "ground-plane tables (tmjax.ground_effect.HEIGHT_RULES; docs/ground_effect.md 'h'); "
+        "used where ground_effect = on",
+    ),
 )
 
 FIELD_BY_NAME = {f.name: f for f in FIELDS}
@@ -321,6 +342,7 @@ GROUP_FIELDS = (
     "wind_field",
     "profile",
     "ground_effect",
+    "height_rule",
 )
 #: Columns whose defaults a design-basis preset field sets (tmjax.fields.preset_defaults).
 PRESET_FIELDS = ("vmax", "r1", "utc", "vtc", "xtc0", "ytc0")
@@ -548,6 +570,7 @@ def check_columns(cols: dict, n: int, *, label: str = "row", offset: int = 0) ->
         ("wind_field", list(field_names())),
         ("profile", list(PROFILES)),
         ("ground_effect", list(GROUND_EFFECT_MODES)),
+        ("height_rule", list(HEIGHT_RULES)),
     )
     for name, valid in checks:
         for value in dict.fromkeys(cols[name]):
