@@ -4,11 +4,13 @@ docs/ground_effect.md §4 ("Kinks of the ground model"): with ``ground_effect = 
 height-interpolation nodes (measured heights, the blend to free air) and the ground
 tables' attitude nodes are declared to the solver as kink surfaces
 (``tmjax.ground_effect.ground_kink_distances``). This script runs a fixed set of cases and
-writes their outputs and step counts, so that two engine versions can be compared:
+writes their outputs and step counts, so that two engine versions can be compared (the
+other engine's ``tmjax`` extracted by ``git archive <commit> tmjax`` into a directory
+$OTHER, put first on the path):
 
-    TMJAX_CACHE_DIR=/tmp/ge_cache nice -n 10 python sweeps/liftoff/ground_kinks.py run \\
-        --out /tmp/after.csv
-    python sweeps/liftoff/ground_kinks.py compare /tmp/before.csv /tmp/after.csv
+    PYTHONPATH=$OTHER nice -n 10 python sweeps/liftoff/ground_kinks.py run --out before.csv
+    nice -n 10 python sweeps/liftoff/ground_kinks.py run --out after.csv
+    python sweeps/liftoff/ground_kinks.py compare before.csv after.csv
 
 Cases (seeded, 48 per group, default solver settings: rtol 1e-8, kink steps on):
 

@@ -11,9 +11,15 @@ Run from the repository root:  python sweeps/liftoff/study.py [--quick]
    (storm moving east; the object north/south of the track and ahead of the centre):
    lift-off time where it lifts, written to sweeps/liftoff/liftoff_map.png.
 
-Results are written to sweeps/liftoff/results.md (with the timings of this run).
+Results are written to sweeps/liftoff/results.md (with the timings of this run, the date,
+the commit and the machine's load) and the map's grid to sweeps/liftoff/liftoff_map.csv
+(lift-off time per placement, NaN where the car stays), so a later run can be compared
+placement by placement.
 """
 
+import datetime
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -21,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 import tmjax
+import tmjax.ground_effect
 from tmjax.liftoff import liftoff, liftoff_threshold
 from tmjax.units import FOOT, MPH
 
@@ -64,8 +71,34 @@ def _write(lines):
     print("\n".join(lines), flush=True)
 
 
+def _provenance() -> list[str]:
+    """Date, commit, where the engine was imported from (and, if from this working tree,
+    whether its files differ from the commit) and the load."""
+    root = HERE.parents[1]
+
+    def git(*args):
+        return subprocess.run(
+            ["git", *args], cwd=root, capture_output=True, text=True, check=False
+        ).stdout.strip()
+
+    engine = Path(tmjax.__file__).resolve().parent
+    if engine.is_relative_to(root):
+        dirty = git("status", "--porcelain", "--", "tmjax").replace("\n", "; ")
+        source = f"this working tree{' (modified: ' + dirty + ')' if dirty else ''}"
+    else:
+        source = "a copy of tmjax outside this working tree (PYTHONPATH)"
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    return [
+        f"Run {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, repository at "
+        f"{git('rev-parse', '--short', 'HEAD')}, engine from {source}; load average at the "
+        f"start {load} ({os.cpu_count()} cores); ground effect on, height rule "
+        f"{tmjax.ground_effect.default_height_rule()!r}.",
+        "",
+    ]
+
+
 def main():
-    lines = ["# Lift-off study (sweeps/liftoff/study.py)", ""]
+    lines = ["# Lift-off study (sweeps/liftoff/study.py)", "", *_provenance()]
     t0 = time.time()
     runs = car_report_runs()
     res = liftoff([r["case"] for r in runs], flight=False)
@@ -140,6 +173,10 @@ def main():
     ]
     res = liftoff(cases, flight=False)
     t_lift = res["liftoff_time"].to_numpy().reshape(n, n)
+    grid = res[["xtc0", "ytc0", "lifted", "liftoff_time", "ground_max_speed"]].copy()
+    grid.insert(0, "y_over_r1", np.repeat(ys / JPL["r1"], n))
+    grid.insert(0, "x_over_r1", np.tile(xs / JPL["r1"], n))
+    grid.to_csv(HERE / ("liftoff_map_quick.csv" if QUICK else "liftoff_map.csv"), index=False)
     import matplotlib
 
     matplotlib.use("Agg")
