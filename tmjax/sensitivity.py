@@ -555,12 +555,19 @@ class _TangentStepper(Stepper):
         y_next = jnp.where(accept, y_end, s.y)
         if hopping:
             # across the kink: from the landing step's end on its last stage (FSAL: the
-            # vector field at y1), or from a start within 3 _KINK_GAP of the kink on a
-            # vector field evaluated there
+            # vector field at y1), or from a start within 3 _KINK_GAP of the kink on the
+            # attempt's first stage (the vector field at (t, y): Runge-Kutta's k_1 = h f,
+            # diffrax's dense output; a second copy of the augmented vector field in the
+            # loop body cost compile time and program size, measured in
+            # docs/sensitivity.md)
             t_hop = jnp.where(landed, t1 + 2.0 * _KINK_GAP, t_kink + _KINK_GAP)
             f_end = self._end_rate(t1, y1, solver_state1)
-            y_hop = jnp.where(landed, y1 + (t_hop - t1) * f_end, s.y)
-            y_hop = _maybe(hop, lambda yy: yy + (t_hop - t) * self.vector_field(t, yy, None), y_hop)
+            f_start = dense["k"][0] / jnp.where(h == 0.0, 1.0, h)
+            y_hop = jnp.where(
+                landed,
+                y1 + (t_hop - t1) * f_end,
+                jnp.where(hop, s.y + (t_hop - t) * f_start, s.y),
+            )
             jumped = hop | landed
             t_next = jnp.where(jumped, t_hop, t_next)
             y_next = jnp.where(jumped, y_hop, y_next)
