@@ -70,7 +70,7 @@ def _child(a):
         # the Python side of a cold first call: tracing and lowering the queue program
         import jax.numpy as jnp
 
-        from tmjax.api import _queue_program, case_groups, queue_length
+        from tmjax.api import case_groups, case_queue_program, queue_length
         from tmjax.cases import NUMERIC_FIELDS, normalise_cases
 
         group = next(case_groups(normalise_cases(cs)))[0]
@@ -82,7 +82,7 @@ def _child(a):
             jax.ShapeDtypeStruct((), jnp.int32),
         )
         t = time.perf_counter()
-        jax.jit(_queue_program(group, settings)).lower(*specs)
+        jax.jit(case_queue_program(group, settings)).lower(*specs)
         lower = time.perf_counter() - t
         print(json.dumps(dict(first=first, steady=steady, trace_lower=lower)))
     elif a.child == "memory":

@@ -11,7 +11,7 @@ largest difference):
   ``XLA_FLAGS=--xla_force_host_platform_device_count=N``; each group of N chunks runs as
   one ``jax.pmap`` (``--xla-impl pmap``, default) or one sharded ``jax.jit`` over a
   1-D device mesh (``--xla-impl jit``) of ``tmjax.simulate``'s queue program
-  (``tmjax.api._queue_program``); each device runs a queue of ``--chunk-size`` cases.
+  (``tmjax.api.case_queue_program``); each device runs a queue of ``--chunk-size`` cases.
 
 Worker processes run the very same compiled program as one process, so their results must
 be bit-identical (the exit status checks it); the XLA-device program is compiled
@@ -71,7 +71,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap", width=64):
     """Simulate ``cs`` over ``ndev`` XLA devices of this process; return (results, compile+run s).
 
     Needs ``XLA_FLAGS=--xla_force_host_platform_device_count=ndev`` set before JAX starts.
-    Each device runs the queue program of ``tmjax.simulate`` (``tmjax.api._queue_program``:
+    Each device runs the queue program of ``tmjax.simulate`` (``tmjax.api.case_queue_program``:
     lanes refilled as trajectories end) on its own slice of ``chunk`` cases; ``jax.pmap``
     (or a sharded ``jax.jit`` of its vmap) runs the devices' queues at once.
     """
@@ -79,7 +79,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap", width=64):
     import jax.numpy as jnp
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    from tmjax.api import OUTPUT_COLUMNS, _queue_program, case_groups, queue_length
+    from tmjax.api import OUTPUT_COLUMNS, case_groups, case_queue_program, queue_length
     from tmjax.cases import NUMERIC_FIELDS, normalise_cases
     from tmjax.solver.settings import STATUS_NAMES, SolverSettings, Status
 
@@ -101,7 +101,7 @@ def run_xla_devices(cs, chunk, ndev, impl="pmap", width=64):
     for group, rows in case_groups(frame):
         key = tuple(sorted(group.items()))
         if key not in compiled:
-            run = _queue_program(group, settings)
+            run = case_queue_program(group, settings)
             if impl == "pmap":
                 compiled[key] = jax.pmap(run, devices=devices)
             else:

@@ -164,7 +164,7 @@ def _solve_case(params: dict, group: dict, settings: SolverSettings, save_ts=Non
     return model, sol
 
 
-def _outputs(model, sol) -> dict:
+def trajectory_outputs(model, sol) -> dict:
     """The :data:`OUTPUT_COLUMNS` of one solved trajectory."""
     ref = model.reference_point(sol.y_final)
     v, x = ref.velocity, ref.position
@@ -187,10 +187,10 @@ def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
     """Outputs of one case through :func:`tmjax.solver.integrate.integrate` (traceable:
     ``jax.grad`` through it differentiates the discrete solver)."""
     model, sol = _solve_case(params, group, settings)
-    return _outputs(model, sol)
+    return trajectory_outputs(model, sol)
 
 
-def _queue_program(group: dict, settings: SolverSettings, *, event=None, outputs=None):
+def case_queue_program(group: dict, settings: SolverSettings, *, event=None, outputs=None):
     """(params (Q,), n_valid) -> (outputs (Q,), loop iterations): a whole queue of cases of
     one group on ``settings.vector_width`` lanes (:func:`tmjax.solver.ensemble.solve_queue`).
     The queue always runs forward-only loops (``settings.loop`` concerns ``integrate``).
@@ -211,7 +211,7 @@ def _queue_program(group: dict, settings: SolverSettings, *, event=None, outputs
     def finish(p, state):
         model, stepper, _, unravel = _stepper(p, group, settings, event=event)
         sol = stepper.finish(state).named(unravel)
-        return _outputs(model, sol) if outputs is None else outputs(model, sol, p)
+        return trajectory_outputs(model, sol) if outputs is None else outputs(model, sol, p)
 
     return queue_program(init, step, finish, width)
 
@@ -235,7 +235,10 @@ def _compiled_queue(group_items: tuple, settings: SolverSettings, queue: int):
         jax.ShapeDtypeStruct((), jnp.int32),
     )
     return compiled_program(
-        "queue", (group_items, settings, queue), _queue_program(dict(group_items), settings), *specs
+        "queue",
+        (group_items, settings, queue),
+        case_queue_program(dict(group_items), settings),
+        *specs,
     )
 
 
@@ -356,37 +359,16 @@ def simulate(
     threads = default_threads() if threads is None else threads
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise ValueError(f"threads: {threads!r}; must be an integer >= 1")
-    results = {name: np.full(len(frame), np.nan) for name in OUTPUT_COLUMNS if name != "status"}
-    status = np.full(len(frame), Status.INVALID, dtype=int)
-    width = settings.vector_width
-    queue = queue_length(settings)
-    jobs = []
-    for group, rows in case_groups(frame):
-        # split a large group over the threads, each part in queues of at most chunk_size
-        parts = max(1, min(threads, len(rows) // (16 * width)))
-        per_part = min(chunk_size, queue, -(-len(rows) // parts))
-        jobs += [(group, chunk) for chunk in _padded_chunks(frame, rows, per_part, lambda n: queue)]
-    programs = {}
-    for group, _ in jobs:  # compile in this thread, before any queue runs
-        key = tuple(sorted(group.items()))
-        if key not in programs:
-            programs[key] = _compiled_queue(key, settings, queue)
-    lane_steps = [0, 0]
-
-    def run(job):
-        group, (target, batch, n) = job
-        out, iterations = jax.device_get(programs[tuple(sorted(group.items()))](batch, np.int32(n)))
-        return target, n, out, int(iterations)
-
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        for target, n, out, iterations in pool.map(run, jobs):
-            for name in results:
-                results[name][target] = np.asarray(out[name])[:n]
-            status[target] = np.asarray(out["status"])[:n]
-            lane_steps[0] += int(np.sum(out["steps"][:n] + out["rejected_steps"][:n]))
-            lane_steps[1] += iterations * width
-            if progress is not None:
-                progress(n)
+    names = [name for name in OUTPUT_COLUMNS if name != "status"]
+    results, status, efficiency = run_queues(
+        frame,
+        lambda key, queue: _compiled_queue(key, settings, queue),
+        names,
+        settings=settings,
+        chunk_size=chunk_size,
+        threads=threads,
+        progress=progress,
+    )
     df = frame.copy()
     failed = status != Status.OK
     for name, values in results.items():
@@ -395,8 +377,79 @@ def simulate(
         df[name] = values
     df["status"] = [STATUS_NAMES[int(s)] for s in status]
     df.attrs["units"] = {**{f: u for f, u in _input_units().items()}, **OUTPUT_COLUMNS}
-    df.attrs["lane_efficiency"] = lane_steps[0] / lane_steps[1] if lane_steps[1] else float("nan")
+    df.attrs["lane_efficiency"] = efficiency
     return df
+
+
+#: a group of cases is split over the threads only when each part keeps this many vector
+#: widths of cases (a shorter queue spends more of its time in the tail)
+SPLIT_WIDTHS = 16
+
+
+def run_queues(
+    frame: pd.DataFrame,
+    program_of,
+    names,
+    *,
+    settings: SolverSettings,
+    chunk_size: int,
+    threads: int,
+    progress=None,
+    extra=(),
+):
+    """Run the normalised cases of ``frame`` through their groups' compiled queue programs
+    on ``threads`` threads: the job loop of :func:`simulate` and of
+    :func:`tmjax.risk.engine.simulate_targets`.
+
+    program_of : (sorted group items, queue length) -> compiled queue program, called in
+        this thread for each group before any queue runs
+    names : the outputs to collect (besides ``status``)
+    extra : further numeric columns of ``frame`` that the programs take (padded as the
+        case fields are)
+
+    A group is split over the threads when every part keeps :data:`SPLIT_WIDTHS` vector
+    widths of cases, each part in queues of at most ``chunk_size`` (and
+    :func:`queue_length`). Returns ({name: (N,) float array}, status (N,), lane efficiency:
+    attempted steps / (lanes x loop iterations), where ``names`` has ``steps`` and
+    ``rejected_steps``, else NaN).
+    """
+    results = {name: np.full(len(frame), np.nan) for name in names}
+    status = np.full(len(frame), Status.INVALID, dtype=int)
+    width = settings.vector_width
+    queue = queue_length(settings)
+    jobs = []
+    for group, rows in case_groups(frame):
+        parts = max(1, min(threads, len(rows) // (SPLIT_WIDTHS * width)))
+        per_part = min(chunk_size, queue, -(-len(rows) // parts))
+        for target, batch, n in _padded_chunks(frame, rows, per_part, lambda n: queue):
+            for k in extra:
+                v = frame.loc[target, k].to_numpy(float)
+                batch[k] = np.concatenate([v, np.repeat(v[-1:], queue - n)])
+            jobs.append((tuple(sorted(group.items())), target, batch, n))
+    programs = {}
+    for key, *_ in jobs:  # compile in this thread, before any queue runs
+        if key not in programs:
+            programs[key] = program_of(key, queue)
+    counted = "steps" in results and "rejected_steps" in results
+    lane_steps = [0, 0]
+
+    def run(job):
+        key, target, batch, n = job
+        out, iterations = jax.device_get(programs[key](batch, np.int32(n)))
+        return target, n, out, int(iterations)
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for target, n, out, iterations in pool.map(run, jobs):
+            for name in results:
+                results[name][target] = np.asarray(out[name], dtype=float)[:n]
+            status[target] = np.asarray(out["status"])[:n]
+            if counted:
+                lane_steps[0] += int(np.sum(out["steps"][:n] + out["rejected_steps"][:n]))
+                lane_steps[1] += iterations * width
+            if progress is not None:
+                progress(n)
+    efficiency = lane_steps[0] / lane_steps[1] if lane_steps[1] else float("nan")
+    return results, status, efficiency
 
 
 def _input_units():

@@ -7,8 +7,8 @@ reference point in site coordinates, instead of its height z. Everything else is
 engine as it is: ``tmjax.api``'s queue program (the models, monitors, flat-state
 :class:`tmjax.solver.stepper.Stepper` and the continuous-batching queue of
 :func:`tmjax.solver.ensemble.solve_queue`) given the clearance as its ``event`` and the
-impact records as its ``outputs``, the grouping and padding of
-cases (:func:`tmjax.api.case_groups`), the stored compiled programs. The solver is not
+impact records as its ``outputs``, and its job loop over the groups, chunks and threads
+(:func:`tmjax.api.run_queues`), the stored compiled programs. The solver is not
 changed. Because the queue's arithmetic does not depend on the lane, the chunk or the
 thread (docs/solver.md, "Reproducibility"), results are bit-identical for any chunking
 and thread count, for one ``vector_width``.
@@ -20,7 +20,6 @@ impact record are evaluated at site position = case position + (site_x, site_y, 
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import jax
@@ -31,13 +30,11 @@ import pandas as pd
 from .._compile_cache import compiled_program
 from ..api import (
     OUTPUT_COLUMNS,
-    _outputs,
-    _padded_chunks,
-    case_groups,
+    case_queue_program,
     default_threads,
-    queue_length,
+    run_queues,
+    trajectory_outputs,
 )
-from ..api import _queue_program as api_queue_program
 from ..cases import NUMERIC_FIELDS, normalise_cases
 from ..dynamics import SixDof
 from ..missiles import nominal_mass
@@ -102,7 +99,7 @@ def _mass(model, params, group):
 
 
 def _target_outputs(model, sol, params, group, layout):
-    out = _outputs(model, sol)
+    out = trajectory_outputs(model, sol)
     ref = model.reference_point(sol.y_final)
     x = ref.position + _site(params)
     axis = rotation_matrix(sol.y_final.quaternion)[:, 0] if isinstance(model, SixDof) else None
@@ -123,7 +120,7 @@ def _target_outputs(model, sol, params, group, layout):
 def _queue_program(group: dict, settings: SolverSettings, layout: Layout):
     """(params (Q,), n_valid) -> (outputs (Q,), iterations): ``tmjax.api``'s queue program
     with the clearance event and the impact records."""
-    return api_queue_program(
+    return case_queue_program(
         group,
         settings,
         event=_clearance_event(layout),
@@ -195,39 +192,16 @@ def simulate_targets(
         frame[k] = v
     threads = default_threads() if threads is None else threads
     names = [n for n in {**OUTPUT_COLUMNS, **TARGET_COLUMNS} if n != "status"]
-    results = {n: np.full(len(frame), np.nan) for n in names}
-    status = np.full(len(frame), Status.INVALID, dtype=int)
-    width = settings.vector_width
-    queue = queue_length(settings)
-    numeric = NUMERIC_FIELDS + _EXTRA
-    jobs = []
-    for group, rows in case_groups(frame):
-        parts = max(1, min(threads, len(rows) // (16 * width)))
-        per_part = min(chunk_size, queue, -(-len(rows) // parts))
-        for target, batch, n in _padded_chunks(frame, rows, per_part, lambda n: queue):
-            for k in _EXTRA:
-                v = frame.loc[target, k].to_numpy(float)
-                batch[k] = np.concatenate([v, np.repeat(v[-1:], queue - n)])
-            jobs.append((group, (target, batch, n)))
-    programs = {}
-    for group, _ in jobs:
-        key = tuple(sorted(group.items()))
-        if key not in programs:
-            programs[key] = _compiled(key, settings, queue, layout)
-
-    def run(job):
-        group, (target, batch, n) = job
-        batch = {k: batch[k] for k in numeric}
-        out, _ = jax.device_get(programs[tuple(sorted(group.items()))](batch, np.int32(n)))
-        return target, n, out
-
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        for target, n, out in pool.map(run, jobs):
-            for name in results:
-                results[name][target] = np.asarray(out[name], dtype=float)[:n]
-            status[target] = np.asarray(out["status"])[:n]
-            if progress is not None:
-                progress(n)
+    results, status, _ = run_queues(
+        frame,
+        lambda key, queue: _compiled(key, settings, queue, layout),
+        names,
+        settings=settings,
+        chunk_size=chunk_size,
+        threads=threads,
+        progress=progress,
+        extra=_EXTRA,
+    )
     df = cases.reset_index(drop=True).copy()
     failed = status != Status.OK
     for name, values in results.items():
