@@ -120,16 +120,20 @@ def _monitors(model):
     return monitors, companions, height
 
 
-def _stepper(params: dict, group: dict, settings: SolverSettings, save_ts=None, event=None):
+def _stepper(
+    params: dict, group: dict, settings: SolverSettings, save_ts=None, event=None, build=None
+):
     """(model, Stepper, y0, unravel) of one case: what :mod:`tmjax.solver` integrates, with
     the state as one flat vector (:meth:`~tmjax.solver.stepper.Stepper.flat`; ``unravel``
     turns it back into the model's state).
 
     event : optional ``(model, params) -> (y -> height)``, the function whose zero ends the
         flight in place of the reference point's height above the ground (the risk
-        engine's clearance to targets).
+        engine's clearance to targets, the lift-off's contact depth).
+    build : optional ``(params, group) -> (model, y0)`` in place of :func:`build_model`
+        (the lift-off's model at rest on the ground, :mod:`tmjax.liftoff`).
     """
-    model, y0 = build_model(params, group)
+    model, y0 = (build or build_model)(params, group)
     monitors, companions, height = _monitors(model)
     if event is not None:
         height = event(model, params)
@@ -190,26 +194,28 @@ def _case_outputs(params: dict, group: dict, settings: SolverSettings) -> dict:
     return trajectory_outputs(model, sol)
 
 
-def case_queue_program(group: dict, settings: SolverSettings, *, event=None, outputs=None):
+def case_queue_program(
+    group: dict, settings: SolverSettings, *, event=None, outputs=None, build=None
+):
     """(params (Q,), n_valid) -> (outputs (Q,), loop iterations): a whole queue of cases of
     one group on ``settings.vector_width`` lanes (:func:`tmjax.solver.ensemble.solve_queue`).
     The queue always runs forward-only loops (``settings.loop`` concerns ``integrate``).
 
-    event : as :func:`_stepper`'s; outputs : ``(model, solution, params) -> dict`` in place
-    of :data:`OUTPUT_COLUMNS` (the risk engine's impact records).
+    event, build : as :func:`_stepper`'s; outputs : ``(model, solution, params) -> dict`` in
+    place of :data:`OUTPUT_COLUMNS` (the risk engine's impact records, the lift-off state).
     """
     settings = dataclasses.replace(settings, loop="lax")
     width = settings.vector_width
 
     def init(p):
-        _, stepper, y0, _ = _stepper(p, group, settings, event=event)
+        _, stepper, y0, _ = _stepper(p, group, settings, event=event, build=build)
         return stepper.init(y0, p["t_max"])
 
     def step(p, state):
-        return _stepper(p, group, settings, event=event)[1].step(state)
+        return _stepper(p, group, settings, event=event, build=build)[1].step(state)
 
     def finish(p, state):
-        model, stepper, _, unravel = _stepper(p, group, settings, event=event)
+        model, stepper, _, unravel = _stepper(p, group, settings, event=event, build=build)
         sol = stepper.finish(state).named(unravel)
         return trajectory_outputs(model, sol) if outputs is None else outputs(model, sol, p)
 

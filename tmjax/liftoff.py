@@ -32,7 +32,6 @@ object at rest at a given place relative to the storm's track (every bisection r
 
 from __future__ import annotations
 
-import dataclasses
 from functools import lru_cache
 
 import jax
@@ -44,10 +43,10 @@ from ._compile_cache import compiled_program
 from .api import (
     NUMERIC_FIELDS,
     OUTPUT_COLUMNS,
-    _monitors,
     _padded_chunks,
     build_model,
     case_groups,
+    case_queue_program,
     simulate,
 )
 from .cases import FIELD_BY_NAME, CaseError, normalise_cases
@@ -56,9 +55,7 @@ from .dynamics import SixDof
 from .fields import BUILTIN_FIELDS
 from .missiles import missile_entry
 from .rigid_body import euler_from_quaternion, rotation_matrix
-from .solver.ensemble import queue_program
 from .solver.settings import STATUS_NAMES, SolverSettings, Status
-from .solver.stepper import Stepper
 
 __all__ = ["liftoff", "liftoff_threshold", "check_cases", "LIFTOFF_COLUMNS", "REST_SETTINGS"]
 
@@ -139,21 +136,6 @@ def _depth(model, y):
     return loads.depth + LIFT_CLEARANCE
 
 
-def _rest_stepper(params, group, settings):
-    model, y0 = _rest_model(params, group)
-    monitors, companions, _ = _monitors(model)
-    stepper = Stepper(
-        vector_field=model.vector_field,
-        height=lambda y: _depth(model, y),
-        monitors=monitors,
-        companions=companions,
-        settings=settings,
-        kinks=model.kinks,
-        jumps=model.discontinuities,
-    )
-    return model, stepper, y0
-
-
 def _rest_outputs(model, sol) -> dict:
     ref = model.reference_point(sol.y_final)
     euler = euler_from_quaternion(sol.y_final.quaternion)
@@ -168,21 +150,16 @@ def _rest_outputs(model, sol) -> dict:
 
 
 def _rest_program(group: dict, settings: SolverSettings):
-    settings = dataclasses.replace(settings, loop="lax")
-    width = settings.vector_width
-
-    def init(p):
-        _, stepper, y0 = _rest_stepper(p, group, settings)
-        return stepper.init(y0, p["t_max"])
-
-    def step(p, state):
-        return _rest_stepper(p, group, settings)[1].step(state)
-
-    def finish(p, state):
-        model, stepper, _ = _rest_stepper(p, group, settings)
-        return _rest_outputs(model, stepper.finish(state))
-
-    return queue_program(init, step, finish, width)
+    """The on-ground phase as :func:`tmjax.simulate`'s queue program: the model at rest
+    (:func:`_rest_model`), the contact depth as the event whose zero is the lift-off
+    (:func:`_depth`), the state at lift-off as the outputs."""
+    return case_queue_program(
+        group,
+        settings,
+        build=_rest_model,
+        event=lambda model, p: lambda y: _depth(model, y),
+        outputs=lambda model, sol, p: _rest_outputs(model, sol),
+    )
 
 
 @lru_cache(maxsize=32)
