@@ -428,6 +428,15 @@ def _convert_string(field: Field, values, label: str, offset: int) -> list:
     return out
 
 
+#: unknown columns named in an error (the rest are counted), so that the message stays one
+#: readable line whatever the table (tests/test_hardening_fuzz.py)
+_SHOWN = 3
+
+
+def _valid_columns() -> str:
+    return ", ".join(f.name for f in FIELDS)
+
+
 def _raw_columns(cases) -> tuple[dict, int]:
     """The columns of ``cases`` as {name: list or array}, checked for container type,
     unknown and duplicate columns; a key missing from a row's dict is _MISSING."""
@@ -442,9 +451,10 @@ def _raw_columns(cases) -> tuple[dict, int]:
             raise CaseError(f"duplicate column(s) {', '.join(dup)}: each column may appear once")
         bad = [c for c in names if not isinstance(c, str) or c not in FIELD_BY_NAME]
         if bad:
+            more = f" and {len(bad) - _SHOWN} more" if len(bad) > _SHOWN else ""
             raise CaseError(
-                f"unknown column(s) {[_show(c) for c in bad]}; valid columns: "
-                f"{[f.name for f in FIELDS]}"
+                f"unknown column(s) {[_show(c) for c in bad[:_SHOWN]]}{more}; "
+                f"valid columns: {_valid_columns()}"
             )
         columns = {}
         for c in names:
@@ -460,8 +470,7 @@ def _raw_columns(cases) -> tuple[dict, int]:
             for k in row:
                 if not isinstance(k, str) or k not in FIELD_BY_NAME:
                     raise CaseError(
-                        f"cases[{i}]: unknown column {_show(k)}; valid columns: "
-                        f"{[f.name for f in FIELDS]}"
+                        f"cases[{i}]: unknown column {_show(k)}; valid columns: {_valid_columns()}"
                     )
                 keys[k] = None
         columns = {k: [row.get(k, _MISSING) for row in rows] for k in keys}
