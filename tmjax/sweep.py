@@ -672,7 +672,9 @@ def plan_spec(spec: dict, limits: Limits | None = None) -> CaseSpace:
     check_structure(spec)
     limits = limits if limits is not None else limits_of(spec)
     space = CaseSpace(spec)
-    limits.check_count(len(space), space.describe())
+    # the count itself, not len(): a count of 2^63 or more is no Python length, and it is
+    # refused here by the limit
+    limits.check_count(space.size, space.describe())
     return space
 
 
