@@ -36,6 +36,40 @@ QUICK = "--quick" in sys.argv
 JPL = dict(vmax=225 * MPH, r1=528 * FOOT, wind_field="report", t_max=20.0)
 
 
+#: the pole of Table 4-2 runs 8-12 (1124 lb) lying across the track of run 8's Region I storm
+POLE = dict(
+    missile="pole",
+    vmax=290 * MPH,
+    r1=150 * FOOT,
+    utc=70 * MPH,
+    xtc0=-149.5 * FOOT,
+    ytc0=0.0,
+    yaw=90.0,
+    t_max=20.0,
+    mass=1124 * 0.45359237,
+)
+
+
+def map_cases(n: int):
+    """(xs, ys, cases) of the lift-off map: the car at rest, yaw 0, V_max 130 m/s, the storm
+    centre on an n x n grid of x_tc0 (west of the object < 0) and y_tc0 (north > 0), per r1."""
+    ys = np.linspace(-2.0, 2.0, n) * JPL["r1"]  # object north (+) / south (-) of the track, per r1
+    xs = np.linspace(-1.5, 0.5, n) * JPL["r1"]  # storm centre west (-) of the object
+    cases = [
+        dict(
+            missile="car",
+            **{**JPL, "vmax": 130.0},
+            utc=30 * MPH,
+            xtc0=float(x),
+            ytc0=float(y),
+            yaw=0.0,
+        )
+        for y in ys
+        for x in xs
+    ]
+    return xs, ys, cases
+
+
 def car_report_runs():
     """Table 4-11 runs 10-17 as objects at rest (z0 and the velocities are not used)."""
     rows = []
@@ -130,20 +164,7 @@ def main():
     for name, case in (
         ("car, run 10 placement, yaw 0", runs[0]["case"]),
         ("car, run 16 placement, yaw 90", runs[6]["case"]),
-        (
-            "pole lying across the track",
-            dict(
-                missile="pole",
-                vmax=290 * MPH,
-                r1=150 * FOOT,
-                utc=70 * MPH,
-                xtc0=-149.5 * FOOT,
-                ytc0=0.0,
-                yaw=90.0,
-                t_max=20.0,
-                mass=1124 * 0.45359237,
-            ),
-        ),
+        ("pole lying across the track", POLE),
     ):
         out = liftoff_threshold(case, bracket=(30.0, 150.0), rounds=rounds, points=7)
         storm = f"r1 {case['r1'] / FOOT:.0f} ft, u_tc {case['utc'] / MPH:.0f} mph"
@@ -157,20 +178,7 @@ def main():
     _write(lines)
     t2 = time.time()
     n = 5 if QUICK else 9
-    ys = np.linspace(-2.0, 2.0, n) * JPL["r1"]  # object north (+) / south (-) of the track, per r1
-    xs = np.linspace(-1.5, 0.5, n) * JPL["r1"]  # storm centre west (-) of the object
-    cases = [
-        dict(
-            missile="car",
-            **{**JPL, "vmax": 130.0},
-            utc=30 * MPH,
-            xtc0=float(x),
-            ytc0=float(y),
-            yaw=0.0,
-        )
-        for y in ys
-        for x in xs
-    ]
+    xs, ys, cases = map_cases(n)
     res = liftoff(cases, flight=False)
     t_lift = res["liftoff_time"].to_numpy().reshape(n, n)
     grid = res[["xtc0", "ytc0", "lifted", "liftoff_time", "ground_max_speed"]].copy()

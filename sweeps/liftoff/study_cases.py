@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import study  # noqa: E402  (the study's cases)
 
-from tmjax.units import FOOT, MPH  # noqa: E402
+from tmjax.units import MPH  # noqa: E402
 
 COLUMNS = [
     "label",
@@ -45,41 +45,18 @@ COLUMNS = [
     "impact_time",
     "status",
 ]
-#: the pole of Table 4-2 runs 8-12 (1124 lb) across the track of run 8's Region I storm
-POLE = dict(
-    missile="pole",
-    vmax=290 * MPH,
-    r1=150 * FOOT,
-    utc=70 * MPH,
-    xtc0=-149.5 * FOOT,
-    ytc0=0.0,
-    yaw=90.0,
-    t_max=20.0,
-    mass=1124 * 0.45359237,
-)
 
 
 def cases() -> tuple[list[dict], list[dict]]:
     runs = study.car_report_runs()
     cars = [dict(r["case"], label=f"run{r['run']}@225mph") for r in runs]
     cars += [dict(runs[0]["case"], vmax=v, label=f"run10@{v:g}m/s") for v in (148.0, 150.0)]
-    jpl, n = study.JPL, 9
-    ys = np.linspace(-2.0, 2.0, n) * jpl["r1"]
-    xs = np.linspace(-1.5, 0.5, n) * jpl["r1"]
+    r1 = study.JPL["r1"]
     cars += [
-        dict(
-            missile="car",
-            **{**jpl, "vmax": 130.0},
-            utc=30 * MPH,
-            xtc0=float(x),
-            ytc0=float(y),
-            yaw=0.0,
-            label=f"map {x / jpl['r1']:+.2f},{y / jpl['r1']:+.2f}",
-        )
-        for y in ys
-        for x in xs
+        dict(c, label=f"map {c['xtc0'] / r1:+.2f},{c['ytc0'] / r1:+.2f}")
+        for c in study.map_cases(9)[2]
     ]
-    poles = [dict(POLE, vmax=v * MPH, label=f"pole@{v:g}mph") for v in (306.0, 310.0)]
+    poles = [dict(study.POLE, vmax=v * MPH, label=f"pole@{v:g}mph") for v in (306.0, 310.0)]
     return cars, poles
 
 
