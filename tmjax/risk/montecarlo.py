@@ -79,6 +79,15 @@ QUANTITIES = {
     "momentum": "kg*m/s",
     "kinetic_energy": "J",
 }
+#: Columns of the on-ground phase kept for objects at rest (tmjax.liftoff.LIFTOFF_COLUMNS)
+_GROUND_COLUMNS = (
+    "lifted",
+    "liftoff_time",
+    "ground_status",
+    "ground_x",
+    "ground_y",
+    "ground_max_speed",
+)
 #: columns kept of every simulated sample
 _KEEP = (
     "stratum",
@@ -111,12 +120,7 @@ _KEEP = (
     "missile",
     "offset_weight",
     "target_margin",
-    "lifted",
-    "liftoff_time",
-    "ground_status",
-    "ground_x",
-    "ground_y",
-    "ground_max_speed",
+    *_GROUND_COLUMNS,
 )
 #: Sample columns handed to the flights beside the case columns
 _CARRIED = (
@@ -128,15 +132,6 @@ _CARRIED = (
     "heading",
     "offset_weight",
     "target_margin",
-)
-#: Columns of the on-ground phase kept for objects at rest (tmjax.liftoff.LIFTOFF_COLUMNS)
-_GROUND_COLUMNS = (
-    "lifted",
-    "liftoff_time",
-    "ground_status",
-    "ground_x",
-    "ground_y",
-    "ground_max_speed",
 )
 #: The lift-off state's columns (tmjax.liftoff.LIFTOFF_COLUMNS) -> the restarted flight's
 #: case columns (tmjax.liftoff.liftoff's own restart)
