@@ -153,21 +153,11 @@ def reference():
 
 def _exact_hits_per_strike(reference) -> float:
     """P(release) sum_i P_i sum_e N_e (1/dV) int P(hit | V, e) dV by composite Simpson (4001
-    nodes per class): P(hit | V) = |[20 - X_g, 30 - X_H] n zone_x| / |zone_x| x
-    |[-5, 5] n zone_y| / |zone_y|, P(release) = :data:`RELEASED`."""
+    nodes per class, :func:`_hit_probabilities`): P(hit | V) = |[20 - X_g, 30 - X_H] n
+    zone_x| / |zone_x| x |[-5, 5] n zone_y| / |zone_y|, P(release) = :data:`RELEASED`."""
     v, e = INTENSITY
-    total = 0.0
-    for i in range(len(v) - 1):
-        p = e[i] - e[i + 1]
-        V = np.linspace(v[i], v[i + 1], 4001)
-        for z, ((x0, x1), (y0, y1), _, _, n) in ZONES.items():
-            xh, xg = reference[z][0](V), reference[z][1](V)
-            lx = np.clip(np.minimum(30 - xh, x1) - np.maximum(20 - xg, x0), 0, None) / (x1 - x0)
-            ly = max(0.0, min(5.0, y1) - max(-5.0, y0)) / (y1 - y0)
-            h = V[1] - V[0]
-            simpson = h / 3 * (lx[0] + lx[-1] + 4 * lx[1:-1:2].sum() + 2 * lx[2:-1:2].sum())
-            total += p * n * ly * simpson / (v[i + 1] - v[i])
-    return RELEASED * total
+    weights = [(e[i] - e[i + 1]) * zone[4] for i in range(len(v) - 1) for zone in ZONES.values()]
+    return RELEASED * float(np.dot(weights, _hit_probabilities(reference)))
 
 
 def _predicted(samples, reference) -> np.ndarray:
@@ -509,7 +499,7 @@ def test_worked_example_scenario_is_valid():
 # -- importance sampling of the path offset ----------------------------------------------------
 def _hit_probabilities(reference) -> np.ndarray:
     """P(hit | released) per stratum (intensity class x zone, the order of Scenario.strata) by
-    the quadrature of :func:`_exact_hits_per_strike`."""
+    the composite Simpson rule (4001 nodes per intensity class)."""
     v, _ = INTENSITY
     out = []
     for i in range(len(v) - 1):
