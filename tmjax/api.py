@@ -376,10 +376,7 @@ def simulate(
         progress=progress,
     )
     df = frame.copy()
-    failed = status != Status.OK
     for name, values in results.items():
-        if name not in _COUNTS:
-            values[failed] = np.nan
         df[name] = values
     df["status"] = [STATUS_NAMES[int(s)] for s in status]
     df.attrs["units"] = {**{f: u for f, u in _input_units().items()}, **OUTPUT_COLUMNS}
@@ -416,8 +413,8 @@ def run_queues(
     A group is split over the threads when every part keeps :data:`SPLIT_WIDTHS` vector
     widths of cases, each part in queues of at most ``chunk_size`` (and
     :func:`queue_length`). Returns ({name: (N,) float array}, status (N,), lane efficiency:
-    attempted steps / (lanes x loop iterations), where ``names`` has ``steps`` and
-    ``rejected_steps``, else NaN).
+    attempted steps / (lanes x loop iterations)); the outputs of a case whose status is not
+    OK are NaN, but for its step counts.
     """
     results = {name: np.full(len(frame), np.nan) for name in names}
     status = np.full(len(frame), Status.INVALID, dtype=int)
@@ -436,7 +433,6 @@ def run_queues(
     for key, *_ in jobs:  # compile in this thread, before any queue runs
         if key not in programs:
             programs[key] = program_of(key, queue)
-    counted = "steps" in results and "rejected_steps" in results
     lane_steps = [0, 0]
 
     def run(job):
@@ -449,11 +445,14 @@ def run_queues(
             for name in results:
                 results[name][target] = np.asarray(out[name], dtype=float)[:n]
             status[target] = np.asarray(out["status"])[:n]
-            if counted:
-                lane_steps[0] += int(np.sum(out["steps"][:n] + out["rejected_steps"][:n]))
-                lane_steps[1] += iterations * width
+            lane_steps[0] += int(np.sum(out["steps"][:n] + out["rejected_steps"][:n]))
+            lane_steps[1] += iterations * width
             if progress is not None:
                 progress(n)
+    failed = status != Status.OK
+    for name, values in results.items():
+        if name not in _COUNTS:
+            values[failed] = np.nan
     efficiency = lane_steps[0] / lane_steps[1] if lane_steps[1] else float("nan")
     return results, status, efficiency
 

@@ -205,8 +205,6 @@ def simulate_targets(
     df = cases.reset_index(drop=True).copy()
     failed = status != Status.OK
     for name, values in results.items():
-        if name not in ("steps", "rejected_steps"):
-            values[failed] = np.nan
         df[name] = values
     for name in _INTEGER:
         df[name] = np.where(failed, -2, np.nan_to_num(df[name].to_numpy(), nan=-2)).astype(int)
