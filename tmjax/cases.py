@@ -78,6 +78,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
@@ -691,8 +692,6 @@ def updraft_ratio(r1, latitude, nu0, alpha, beta) -> np.ndarray:
     monotonically with z and is at its asymptote there); V_max cancels. Unique parameter
     sets are evaluated once.
     """
-    import jax.numpy as jnp
-
     params = np.stack(
         [
             np.broadcast_to(np.asarray(a, dtype=float), np.shape(r1))
@@ -701,7 +700,7 @@ def updraft_ratio(r1, latitude, nu0, alpha, beta) -> np.ndarray:
         axis=-1,
     ).reshape(-1, 5)
     unique, inverse = np.unique(params, axis=0, return_inverse=True)
-    size = max(8, 1 << (len(unique) - 1).bit_length())  # few array shapes: few eager compiles
+    size = max(8, 1 << (len(unique) - 1).bit_length())  # few array shapes: few compiles
     unique = np.concatenate([unique, np.repeat(unique[:1], size - len(unique), axis=0)])
     ratio = 2.0 * np.asarray(_core_updraft(jnp.asarray(unique)))
     return ratio[np.reshape(inverse, -1)].reshape(np.shape(r1))
@@ -712,8 +711,6 @@ def _core_updraft(params):
     """w_tilde(z = 1e6 m) of eq. II-3 for rows (r1, latitude, nu0, alpha, beta), V_max = 1:
     compiled as one program (0.15 s on first use, where op-by-op evaluation compiled each
     operation: 0.76 s, measured on the 2-core machine)."""
-    import jax.numpy as jnp
-
     from .wind_field import Tornado, vertical_profile
 
     t = Tornado(
